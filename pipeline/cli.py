@@ -1,0 +1,62 @@
+"""The ``foamt1`` console command. Owns logging and progress bars; each subcommand lives in
+``pipeline/commands/<name>.py`` with ``configure(parser)`` and ``run(args) -> int`` and imports
+its heavy dependencies inside ``run`` (so ``foamt1 simulate`` never loads OpenCV)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from .errors import InputError
+
+#: subcommand -> (module, one-line help)
+COMMANDS = {
+    "simulate": ("pipeline.commands.simulate", "run one simulation and write its history CSV"),
+    "extract": ("pipeline.commands.extract", "extract l1(t) from videos or frame folders"),
+    "run": ("pipeline.commands.run", "full pipeline: input -> l1(t) -> fit -> report"),
+    "table1": ("pipeline.commands.table1", "replicate the paper's Table I on the bundled data"),
+    "figures": ("pipeline.commands.figures", "regenerate the paper's simulation figures"),
+    "sweep": ("pipeline.commands.sweep", "run a parameter sweep (local processes or Dask)"),
+    "demo": ("pipeline.commands.demo", "everything `make demo` does"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="foamt1", description=__doc__.split("\n")[0])
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (modname, help_) in COMMANDS.items():
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:  # a command not built yet
+            if exc.name != modname:
+                raise
+            continue
+        p = sub.add_parser(name, help=help_, description=help_)
+        mod.configure(p)
+        p.set_defaults(_module=mod)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING - 10 * min(args.verbose, 2),
+                        format="%(levelname)s %(name)s: %(message)s")
+    if not getattr(args, "_module", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args._module.run(args) or 0)
+    except InputError as exc:
+        print(f"foamt1 {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("foamt1: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,28 @@
+"""Errors raised at the pipeline's boundaries: what is wrong, where, and how to fix it."""
+
+from __future__ import annotations
+
+
+class InputError(ValueError):
+    """Bad user input. ``str(err)`` reads ``<where>: <what>. <fix>``.
+
+    Parameters
+    ----------
+    what : str
+        What is wrong ("column 'l1_m' missing").
+    where : str, optional
+        File, frame or option concerned ("runs/sds_3.csv", "frame 120").
+    fix : str, optional
+        What to try ("the header must include t_s and l1_m").
+    """
+
+    def __init__(self, what: str, where: str | None = None, fix: str | None = None):
+        self.what, self.where, self.fix = what, where, fix
+        msg = f"{where}: {what}" if where else what
+        if fix:
+            msg = f"{msg}. {fix}"
+        super().__init__(msg)
+
+
+class QualityWarning(UserWarning):
+    """A result that is valid but suspicious (few frames, poorly determined parameter, ...)."""
