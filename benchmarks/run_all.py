@@ -5,12 +5,11 @@ Usage: ``make bench`` or ``.venv/bin/python benchmarks/run_all.py [NAME ...]``.
 
 from __future__ import annotations
 
+import os
 import platform
 import runpy
 import sys
 from pathlib import Path
-
-import os
 
 
 def main(argv: list[str]) -> int:

@@ -94,7 +94,7 @@ def simulate_ds(params: Params, geometry: Geometry, *, t_end: float | None = Non
     snaps = tuple(_snapshot(ts, float(sol.sol(ts)[0]), geometry, E_hat)
                   for ts in snapshot_times if 0 <= ts <= sol.t[-1])
     snaps = snaps + (_snapshot(sol.t[-1], L[-1], geometry, E_hat),)
-    msg = ("equilibrium reached (|dl1/dt| < %g)" % eq_tol) if reached else (
+    msg = f"equilibrium reached (|dl1/dt| < {eq_tol:g})" if reached else (
         "reached t_end" if t_end is not None else "stopped at t_max before equilibrium")
     return SimResult(model="ds", params=params, geometry=geometry, columns=cols,
                      snapshots=snaps, success=reached or t_end is not None,

@@ -81,11 +81,15 @@ class Params:
         if self.Dm_hat is not None:
             Dm = _check_finite("Dm_hat", self.Dm_hat)
             if Dm < 0:
-                raise ValueError(f"Dm_hat must be >= 0 or None (coupled 1/mu_hat), got {self.Dm_hat!r}")
+                raise ValueError(
+                    f"Dm_hat must be >= 0 or None (coupled 1/mu_hat), got {self.Dm_hat!r}"
+                )
         if self.transfer not in TRANSFER_FORMS:
             raise ValueError(f"transfer must be one of {TRANSFER_FORMS}, got {self.transfer!r}")
         if self.vertex_drag not in VERTEX_DRAGS:
-            raise ValueError(f"vertex_drag must be one of {VERTEX_DRAGS}, got {self.vertex_drag!r}")
+            raise ValueError(
+                f"vertex_drag must be one of {VERTEX_DRAGS}, got {self.vertex_drag!r}"
+            )
         h = _check_finite("seg_length", self.seg_length)
         if not 0 < h <= 0.5:
             raise ValueError(f"seg_length must be in (0, 0.5] (units of d1), got {self.seg_length!r}")

@@ -5,7 +5,8 @@ Conventions (SI inside the pipeline, dimensionless inside the simulator)
 * length: :math:`\tilde l = l/d_1` (d1 = fixed-pin spacing, m)
 * tension: :math:`\tilde\gamma = \gamma/\gamma_{eq}` (N/m)
 * concentration: :math:`\tilde\Gamma = \Gamma/\Gamma_{eq}`
-* time: :math:`\tilde t = t/T_\lambda`, :math:`T_\lambda = \lambda d_1^2/\gamma_{eq}` (s), Eq. (TimeLam)
+* time: :math:`\tilde t = t/T_\lambda`,
+  :math:`T_\lambda = \lambda d_1^2/\gamma_{eq}` (s), Eq. (TimeLam)
 * plate drag :math:`\lambda` from :math:`\lambda v_n = -\gamma K`: units **Pa·s/m** (N s m^-3)
 * surface drag :math:`\mu = \hat\mu\lambda` from :math:`\mu v_t = \partial\gamma/\partial s`:
   units **Pa·s/m** too
