@@ -92,7 +92,9 @@ class Params:
             )
         h = _check_finite("seg_length", self.seg_length)
         if not 0 < h <= 0.5:
-            raise ValueError(f"seg_length must be in (0, 0.5] (units of d1), got {self.seg_length!r}")
+            raise ValueError(
+                f"seg_length must be in (0, 0.5] (units of d1), got {self.seg_length!r}"
+            )
         r = _check_finite("rtol", self.rtol)
         if not 0 < r < 0.1:
             raise ValueError(f"rtol must be in (0, 0.1), got {self.rtol!r}")
