@@ -1,0 +1,129 @@
+"""The SYNTHETIC renderer: its truth must be the geometry, exactly."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from pipeline import synthetic as sy
+
+
+def _centroid_offset(C, c, d):
+    nrm = np.array([-d[1], d[0]])
+    y, x = np.mgrid[0:C.shape[0], 0:C.shape[1]]
+    off = (x - c[0]) * nrm[0] + (y - c[1]) * nrm[1]
+    along = (x - c[0]) * d[0] + (y - c[1]) * d[1]
+    m = np.abs(along) < 40
+    return float((C[m] * off[m]).sum() / C[m].sum()), float(C[m].sum() / 80)
+
+
+@pytest.mark.parametrize("width", [1.0, 2.5, 4.0])
+def test_axis_aligned_film_coverage_is_exact_area(width):
+    scene = sy._Scene(200, 120, np.eye(3), sy.LOOKS["backlit"], 4, 100.0, 0.04)
+    yc = 60.71
+    C = sy._coverage(scene, [np.array([[20.0, yc], [180.0, yc]])], width)
+    rows = np.arange(120)
+    lo, hi = yc - width / 2, yc + width / 2
+    exact = np.clip(np.minimum(rows + 0.5, hi) - np.maximum(rows - 0.5, lo), 0, None)
+    np.testing.assert_allclose(C[:, 100], exact, atol=0.02)
+
+
+@pytest.mark.parametrize("ang", [13.0, 45.0, 71.0])
+@pytest.mark.parametrize("width", [1.0, 2.5, 4.0])
+def test_film_profile_centred_on_truth(ang, width):
+    scene = sy._Scene(200, 120, np.eye(3), sy.LOOKS["backlit"], 4, 100.0, 0.04)
+    th = math.radians(ang)
+    d = np.array([math.cos(th), math.sin(th)])
+    c = np.array([100.37, 60.71])
+    C = sy._coverage(scene, [np.array([c - 60 * d, c + 60 * d])], width)
+    off, w = _centroid_offset(C, c, d)
+    assert abs(off) < 0.03  # centre line where the truth says, to a few hundredths of a px
+    assert abs(w - width) < 0.6  # integrated width ~ the requested width
+
+
+def test_truth_is_geometry_without_camera_distortion():
+    shape = sy.demo_shapes(w=1.9)
+    fps = 100.0
+    t = (np.arange(8) + 0.25) / fps
+    truth, frames = sy.render_frames(shape, t, fps=fps, width_px=320, px_per_d1=120.0,
+                                     pre_t1_s=0.03, noise=0.0)
+    assert frames.shape == (11, 240, 320) and frames.dtype == np.uint8
+    assert truth.attrs["synthetic"] is True and truth.attrs["t1_frame"] == 3
+    pre = truth[truth.phase == "pre_t1"]
+    post = truth[truth.phase == "post_t1"]
+    assert len(pre) == 3 and np.all(pre.t_s < 0) and pre.l1_px.isna().all()
+    np.testing.assert_allclose(np.diff(truth.t_s), 1 / fps, rtol=1e-12)
+    # l1 from the analytic shape, in px and m
+    for _, r in post.iterrows():
+        f = shape(r.t_s)
+        L = float(np.linalg.norm(f[0][-1] - f[0][0]))
+        assert r.l1_px == pytest.approx(L * 120.0, rel=1e-12)
+        assert r.l1_m == pytest.approx(L * 0.04, rel=1e-12)
+        assert r.xr_m - r.xl_m == pytest.approx(L * 0.04, rel=1e-12)
+    # old film shrinks linearly to zero at t = 0
+    slope = np.polyfit(pre.t_s, pre.l_old_m, 1)
+    assert np.polyval(slope, 0.0) == pytest.approx(0.0, abs=1e-12)
+
+
+def test_rotation_and_perspective_change_px_not_metres():
+    shape = sy.demo_shapes()
+    t = np.array([0.0, 0.01])
+    a, _ = sy.render_frames(shape, t, fps=100, width_px=256)
+    b, _ = sy.render_frames(shape, t, fps=100, width_px=256, rotation_deg=4, perspective=0.04)
+    np.testing.assert_allclose(a.l1_m, b.l1_m, rtol=1e-12)
+    pa, pb = np.array(a.attrs["pins_px"]), np.array(b.attrs["pins_px"])
+    assert np.max(np.abs(pa - pb)) > 3.0  # the camera moved the pins
+    H = np.array(b.attrs["homography_d1_to_px"])
+    f = shape(0.01)
+    v = sy.apply_homography(H, np.array([f[0][0], f[0][-1]]))
+    assert b.l1_px.iloc[1] == pytest.approx(float(np.linalg.norm(v[1] - v[0])), rel=1e-12)
+
+
+def test_ds_snapshots_render(tmp_path):
+    import simulator
+
+    geom = simulator.Geometry.symmetric(1.8)
+    ts = np.linspace(0, 2.0, 5)
+    res = simulator.simulate("ds", simulator.Params(E_hat=0.5), geom, snapshot_times=ts)
+    shapes = sy.snapshots_at(res, ts)
+    truth = sy.render_experiment(shapes, ts * 0.1, path=tmp_path / "synthetic_ds.avi",
+                                 width_px=256)
+    lens = [float(np.linalg.norm(s.films[0][-1] - s.films[0][0])) for s in shapes]
+    np.testing.assert_allclose(truth.l1_m, np.array(lens) * 0.04, rtol=1e-12)
+    np.testing.assert_allclose(truth.l1_m, res.l1_at(ts) * 0.04, rtol=1e-3)
+    meta = json.loads((tmp_path / "synthetic_ds.avi.synthetic.json").read_text())
+    assert meta["synthetic"] is True and meta["codec"] == "MJPG"
+    import cv2
+
+    cap = cv2.VideoCapture(str(tmp_path / "synthetic_ds.avi"))
+    n = 0
+    while cap.read()[0]:
+        n += 1
+    cap.release()
+    assert n == 5
+    assert (tmp_path / "synthetic_ds.avi.truth.csv").exists()
+
+
+def test_png_folder(tmp_path):
+    out = tmp_path / "synthetic_frames"
+    truth = sy.render_experiment(sy.demo_shapes(), [0.0, 0.005, 0.01], fps=200, path=out,
+                                 codec="png-folder", width_px=256, look="reflected")
+    assert sorted(p.name for p in out.iterdir()) == [f"frame_{i:06d}.png" for i in range(3)]
+    assert len(truth) == 3
+
+
+def test_bad_input():
+    shape = sy.demo_shapes()
+    with pytest.raises(ValueError, match="strictly increasing"):
+        sy.render_frames(shape, [0.0, 0.0], fps=10)
+    with pytest.raises(ValueError, match="look must be"):
+        sy.render_frames(shape, [0.0], fps=10, look="sepia")
+    with pytest.raises(ValueError, match="shapes for"):
+        sy.render_frames([shape(0.0)], [0.0, 0.1])
+    with pytest.raises(ValueError, match="5 polylines"):
+        sy.render_frames([[np.zeros((2, 2))]], [0.0], fps=10)
+    with pytest.raises(ValueError, match="codec"):
+        sy.render_experiment(shape, [0.0], fps=10, path="x.avi", codec="xvid")
