@@ -93,3 +93,17 @@ def paper_dimensionless(solution: str) -> dict:
         "gamma_eq": row["gamma_eq"],
         "d1": row["d1"],
     }
+
+
+def ds_mu_star_from_time_scale(T_s: float, gamma_eq: float) -> float:
+    """DS model: combined surface viscosity mu* (Pa·s·m = N·s/m) from its time unit (s).
+
+    The reconstructed DS model (:mod:`simulator.ds`) is written in time units of
+    ``mu*/gamma_eq`` (no d1), so ``mu* = T gamma_eq``.
+    """
+    return _positive("T", T_s) * _positive("gamma_eq", gamma_eq)
+
+
+def E_paper_label(E_hat: float, gamma_eq: float) -> float:
+    """The number Table I prints for E, in mN/m: ``E_hat * gamma_eq * 1e3``."""
+    return float(E_hat) * float(gamma_eq) * 1e3
