@@ -1,0 +1,239 @@
+r"""Time stepping: second-order Runge-Kutta-Chebyshev (RKC) with remeshing and T1s between
+steps.
+
+The film equations are stiff (curvature and Marangoni diffusion ~ 1/h^2, vertex transfer
+~ 1/l), with a spectrum close to the negative real axis. RKC (Sommeijer, Shampine & Verwer,
+J. Comput. Appl. Math. 88, 315 (1997)) is explicit, needs only right-hand-side evaluations and
+extends its real stability interval as ~0.65 s^2 with the number of stages s, so each step
+costs ~sqrt(dt * rho) evaluations instead of dt * rho. It is a one-step method: remeshing and
+T1s between steps cost nothing. Step size from the embedded error estimate (relative tolerance
+``Params.rtol``); the number of stages from a Gershgorin-type bound on the spectral radius
+(:meth:`simulator.rhs.Dynamics.spectral_radius_bound`), enlarged if steps are rejected.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import SimulationError
+from .network import Network
+from .remesh import apply_t1, find_t1, needs_remesh, remesh
+from .rhs import Dynamics, check_state
+
+EPS_DAMP = 2.0 / 13.0
+MAX_STAGES = 400
+
+
+def rkc_step(f, y: np.ndarray, f0: np.ndarray, dt: float, s: int) -> np.ndarray:
+    """One RKC step of ``s >= 2`` stages (damping 2/13) from ``y`` with ``f0 = f(y)``."""
+    w0 = 1.0 + EPS_DAMP / (s * s)
+    t1 = w0 * w0 - 1.0
+    t2 = math.sqrt(t1)
+    arg = s * math.log(w0 + t2)
+    w1 = math.sinh(arg) * t1 / (math.cosh(arg) * s * t2 - w0 * math.sinh(arg))
+    bjm1 = bjm2 = 1.0 / (2.0 * w0) ** 2
+    yjm2 = y
+    yjm1 = y + (dt * w1 * bjm1) * f0
+    zjm1, zjm2 = w0, 1.0
+    dzjm1, dzjm2 = 1.0, 0.0
+    d2zjm1 = d2zjm2 = 0.0
+    for _ in range(2, s + 1):
+        zj = 2.0 * w0 * zjm1 - zjm2
+        dzj = 2.0 * w0 * dzjm1 - dzjm2 + 2.0 * zjm1
+        d2zj = 2.0 * w0 * d2zjm1 - d2zjm2 + 4.0 * dzjm1
+        bj = d2zj / (dzj * dzj)
+        ajm1 = 1.0 - zjm1 * bjm1
+        mu = 2.0 * w0 * bj / bjm1
+        nu = -bj / bjm2
+        mus = mu * w1 / w0
+        yj = mu * yjm1 + nu * yjm2 + (1.0 - mu - nu) * y + (dt * mus) * (f(yjm1) - ajm1 * f0)
+        yjm2, yjm1 = yjm1, yj
+        zjm2, zjm1 = zjm1, zj
+        dzjm2, dzjm1 = dzjm1, dzj
+        d2zjm2, d2zjm1 = d2zjm1, d2zj
+        bjm2, bjm1 = bjm1, bj
+    return yjm1
+
+
+def stages_for(dt: float, rho: float) -> int:
+    return max(2, 1 + int(math.sqrt(1.54 * dt * rho + 1.0)))
+
+
+@dataclass
+class RunLog:
+    """What happened during a run (mutable, internal)."""
+
+    t: list = field(default_factory=list)
+    rows: list = field(default_factory=list)
+    snapshots: list = field(default_factory=list)
+    events: dict = field(default_factory=lambda: {"t1": [], "split": [], "merge": []})
+    n_steps: int = 0
+    n_rejected: int = 0
+    n_rhs: int = 0
+    reached_equilibrium: bool = False
+    message: str = ""
+
+
+def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: float,
+              eq_tol: float, snapshot_times=(), observe=None, snapshot=None,
+              l_min: float | None = None, l_max: float | None = None,
+              t1_length: float | None = None, remeshing: bool = True,
+              progress=None) -> tuple[Network, RunLog]:
+    """Integrate a film network in time.
+
+    Parameters
+    ----------
+    net : Network
+        Initial state.
+    params : Params
+    model : {"vf", "vfst", "st"}
+    t_end : float or None
+        Stop at this time; None: run until equilibrium (max point speed and max |dN/dt| below
+        ``eq_tol``) or ``t_max``.
+    t_max : float
+        Hard time limit when running to equilibrium.
+    eq_tol : float
+        Equilibrium tolerance (d1/T_lambda for speeds, Gamma_eq d1/T_lambda for dN/dt).
+    snapshot_times : sequence of float
+        Times at which ``snapshot(t, net)`` is called (steps land on them exactly).
+    observe : callable(t, dyn, X, N) -> tuple, optional
+        History row recorder, called at t = 0 and after every accepted step.
+    l_min, l_max : float, optional
+        Remeshing bounds (default 0.5 h and 1.5 h, h = ``params.seg_length``).
+    t1_length : float, optional
+        A film joining two vertices with a single segment shorter than this undergoes a T1
+        (default ``l_min``).
+    remeshing : bool
+        Switch remeshing (and T1s) off, e.g. for fixed-resolution oracles.
+    progress : callable(t) or None
+        Called after each accepted step (for a progress bar).
+
+    Returns
+    -------
+    (Network, RunLog)
+    """
+    h = float(params.seg_length)
+    l_min = 0.5 * h if l_min is None else float(l_min)
+    l_max = 1.5 * h if l_max is None else float(l_max)
+    t1_length = l_min if t1_length is None else float(t1_length)
+    rtol = float(params.rtol)
+    log = RunLog()
+    stop = float(t_end) if t_end is not None else float(t_max)
+    snaps = sorted(float(s) for s in snapshot_times if 0 <= float(s) <= stop)
+    t = 0.0
+    dt = None
+    safety = 1.0
+    if remeshing:
+        net, ns, nm = remesh(net, l_min, l_max)
+    dyn = Dynamics(net, params, model)
+    y = dyn.pack(net)
+    f0 = dyn.rhs(y)
+    log.n_rhs += 1
+    if observe is not None:
+        X, N = dyn.unpack(y)
+        log.t.append(t)
+        log.rows.append(observe(t, dyn, X, N))
+    while snaps and snaps[0] <= 0.0:
+        snaps.pop(0)
+        if snapshot is not None:
+            log.snapshots.append(snapshot(0.0, net))
+    n_total0 = float(np.sum(y[dyn.coord:]))
+    while True:
+        # ---- equilibrium / stop checks
+        if t_end is None:
+            sp, dn = dyn.max_rates(y)
+            if sp < eq_tol and dn < eq_tol:
+                log.reached_equilibrium = True
+                log.message = (f"equilibrium reached (max point speed {sp:.2e} and max "
+                               f"|dN/dt| {dn:.2e} < eq_tol = {eq_tol:g})")
+                break
+        if t >= stop * (1 - 1e-14):
+            log.message = "reached t_end" if t_end is not None else (
+                f"stopped at t_max = {t_max:g} before equilibrium")
+            break
+        rho = safety * dyn.spectral_radius_bound(y) + 1e-12
+        if dt is None:
+            nrm = np.sqrt(np.mean((f0 / (rtol * dyn.scale)) ** 2)) + 1e-300
+            dt = min(0.1 / nrm, 1.0, stop)
+            dt = max(dt, 1e-12)
+        target = min(stop, snaps[0]) if snaps else stop
+        dt_step = min(dt, target - t)
+        last = dt_step >= target - t
+        s = stages_for(dt_step, rho)
+        if s > MAX_STAGES:
+            s = MAX_STAGES
+            dt_step = (s * s - 1.0) / (1.54 * rho)
+            last = False
+        y1 = rkc_step(dyn.rhs, y, f0, dt_step, s)
+        log.n_rhs += s
+        if not np.all(np.isfinite(y1)):
+            err = np.inf
+        else:
+            f1 = dyn.rhs(y1)
+            log.n_rhs += 1
+            est = 0.8 * (y - y1) + 0.4 * dt_step * (f0 + f1)
+            tol = rtol * (dyn.scale + np.maximum(np.abs(y), np.abs(y1)))
+            err = float(np.sqrt(np.mean((est / tol) ** 2)))
+        if not err <= 1.0:
+            log.n_rejected += 1
+            if not np.isfinite(err):
+                safety *= 2.0
+                dt = 0.25 * dt_step
+            else:
+                dt = dt_step * max(0.1, 0.8 * err ** (-1.0 / 3.0))
+                if err > 50.0:  # far beyond a truncation error: the stages were too few
+                    safety = min(safety * 1.5, 64.0)
+            if dt < 1e-14 * max(1.0, t):
+                raise SimulationError("time step underflow", t=t, quantity="dt", value=dt)
+            continue
+        # ---- accept
+        t = target if last else t + dt_step
+        y, f0 = y1, f1
+        log.n_steps += 1
+        safety = max(1.0, safety * 0.98)
+        check_state(t, y, dyn)
+        fac = min(10.0, max(0.2, 0.8 * err ** (-1.0 / 3.0))) if err > 0 else 10.0
+        if not last or dt_step >= dt:
+            dt = dt_step * fac
+        sp = float(np.max(np.abs(f0[:dyn.coord]))) if dyn.coord else 0.0
+        if not sp < 1e8:
+            raise SimulationError("runaway speed", t=t, quantity="max |dy/dt|", value=sp)
+        X, N = dyn.unpack(y)
+        if observe is not None:
+            log.t.append(t)
+            log.rows.append(observe(t, dyn, X, N))
+        if progress is not None:
+            progress(t)
+        if snaps and t >= snaps[0] * (1 - 1e-14):
+            snaps.pop(0)
+            if snapshot is not None:
+                log.snapshots.append(snapshot(t, dyn.net.with_state(X, N)))
+        # ---- topology changes between steps
+        if remeshing:
+            cur = dyn.net.with_state(X, N)
+            changed = False
+            i = find_t1(cur, t1_length)
+            while i is not None:
+                cur = apply_t1(cur, i)
+                log.events["t1"].append(t)
+                changed = True
+                i = find_t1(cur, t1_length) if len(log.events["t1"]) < 10_000 else None
+            if changed or needs_remesh(cur, l_min, l_max):
+                cur, ns, nm = remesh(cur, l_min, l_max)
+                log.events["split"].extend([t] * ns)
+                log.events["merge"].extend([t] * nm)
+                changed = True
+            if changed:
+                dyn = Dynamics(cur, params, model)
+                y = dyn.pack(cur)
+                f0 = dyn.rhs(y)
+                log.n_rhs += 1
+                n_now = float(np.sum(y[dyn.coord:]))
+                if abs(n_now - n_total0) > 1e-9 * n_total0:
+                    raise SimulationError("molecules not conserved by remeshing", t=t,
+                                          quantity="N_total", value=n_now)
+    X, N = dyn.unpack(y)
+    return dyn.net.with_state(X, N), log

@@ -1,0 +1,311 @@
+r"""Velocities of points and vertices and the vertex transfer: the right-hand side.
+
+For a fixed topology, :class:`Dynamics` maps the state vector ``y`` to ``dy/dt``. Everything is
+dimensionless (lengths d1, tensions gamma_eq, concentrations Gamma_eq, time T_lambda).
+
+Discretisation (each film a polyline of segments j with molecules N_j, length l_j,
+:math:`\Gamma_j = N_j/l_j`, :math:`\gamma_j = 1 - \hat E\ln\Gamma_j`, Eq. Langmuir_Dless;
+``vf``: :math:`\gamma\equiv 1`). The force on a point is the sum over its segments of
+:math:`\gamma_j` times the unit vector along the segment away from the point.
+
+* Interior point, tangent t = bisector of the two segment directions, normal n, and
+  :math:`h = (l_- + l_+)/2`: :math:`v = (F\cdot n/h)\,n + (F\cdot t/(\hat\mu h))\,t`: the discrete
+  :math:`v_n = -\gamma K` (Eq. VF_Dless) and :math:`\hat\mu v_t = \partial\gamma/\partial s`
+  (Eq. Marangoni_Dless). ``vf`` keeps the normal part only.
+* Vertex, net force :math:`F = \sum_i \gamma_i e_i` over its three segments:
+  ``vertex_drag="sum"``: :math:`v = F/\sum l_i` (paper Eq. vertex_Dless);
+  ``"half"``: :math:`v = F/(\sum l_i/2)`; ``"normal"`` (default): :math:`M v = F`,
+  :math:`M = \sum_i (l_i/2)(n_i n_i^T + c\hat\mu\, e_i e_i^T)` (c = 1 with surfactant, 0 for
+  ``vf``): the plate drag on the normal motion and the surface drag on the tangential motion
+  of the three adjacent half-segments, the same discretisation as at an interior point.
+* ``st``: each film stays straight between its end nodes; interior points are stored as their
+  fraction ``f`` along the chord and slide along it with the Marangoni velocity (lab frame).
+  Vertex drag (``"normal"``): the plate drag of whole straight films rotating about their far
+  end, :math:`\int_0^L v_n^2 ds` with :math:`v_n` linear in s, giving :math:`(L/3) n n^T` on a
+  vertex (and :math:`(L/6) n n^T` coupling the two vertices of a film joining two vertices),
+  plus the surface drag :math:`\hat\mu (l_i/2) e_i e_i^T` of the adjacent half-segments.
+* Transfer at each vertex (Eq. Satomi_Dless), on its three segments:
+  ``"symmetric"``: :math:`dN_i/dt = (\hat D_m/2)\sum_{k\ne i}(\gamma_i-\gamma_k)`;
+  ``"cyclic"``: :math:`dN_i/dt = \hat D_m(\gamma_i - \gamma_{i+1})` (labels of
+  :class:`~simulator.network.Topology`). Both sum to zero at each vertex.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import SimulationError
+from .network import Network, Topology, compile_topology
+
+FILM_MODELS = ("vf", "vfst", "st")
+
+
+class Dynamics:
+    """Right-hand side for one topology.
+
+    Parameters
+    ----------
+    net : Network
+        Topology and current state.
+    params : Params
+        Physical parameters and switches.
+    model : {"vf", "vfst", "st"}
+    """
+
+    def __init__(self, net: Network, params, model: str):
+        if model not in FILM_MODELS:
+            raise ValueError(f"film model must be one of {FILM_MODELS}, got {model!r}")
+        self.net = net
+        self.model = model
+        self.topo: Topology = compile_topology(net)
+        tp = self.topo
+        self.E = 0.0 if model == "vf" else float(params.E_hat)
+        self.mu = float(params.mu_hat)
+        self.Dm = 0.0 if model == "vf" else float(params.Dm)
+        self.cyclic = params.transfer == "cyclic"
+        self.drag = params.vertex_drag
+        self.nv, self.nip, self.nseg = len(tp.vp), len(tp.ip), len(tp.seg_a)
+        self.coord = 2 * self.nv + (self.nip if model == "st" else 2 * self.nip)
+        self.n = self.coord + self.nseg
+        # points of each film's ends, for st
+        if model == "st":
+            nf = len(net.films)
+            fa = np.array([f[0] for f in net.films])
+            fb = np.array([f[-1] for f in net.films])
+            row = np.full(tp.n_points, -1)
+            row[tp.vp] = np.arange(self.nv)
+            self._fa, self._fb = fa, fb
+            self._ra, self._rb = row[fa], row[fb]
+            self._nf = nf
+            self._ip_film = tp.seg_film[tp.ip_next]
+        # scale of each state component for the error norm
+        h = np.concatenate([n for n in net.N]) if self.nseg else np.zeros(0)
+        self.scale = np.concatenate([np.ones(self.coord), np.full(self.nseg, max(np.mean(h), 1e-12))
+                                     if self.nseg else np.zeros(0)])
+
+    # ------------------------------------------------------------------ state <-> network
+    def pack(self, net: Network | None = None) -> np.ndarray:
+        net = self.net if net is None else net
+        tp = self.topo
+        X = net.X
+        N = np.concatenate(net.N)
+        if self.model == "st":
+            A, B = X[tp.ip_A], X[tp.ip_B]
+            d = B - A
+            f = np.einsum("ij,ij->i", X[tp.ip] - A, d) / np.einsum("ij,ij->i", d, d)
+            return np.concatenate([X[tp.vp].ravel(), f, N])
+        return np.concatenate([X[tp.vp].ravel(), X[tp.ip].ravel(), N])
+
+    def unpack(self, y: np.ndarray):
+        """Full positions (n_points, 2) and flat molecules from ``y``."""
+        tp = self.topo
+        X = self.net.X.copy()
+        nv2 = 2 * self.nv
+        X[tp.vp] = y[:nv2].reshape(-1, 2)
+        if self.model == "st":
+            f = y[nv2:self.coord]
+            X[tp.ip] = (1 - f)[:, None] * X[tp.ip_A] + f[:, None] * X[tp.ip_B]
+        else:
+            X[tp.ip] = y[nv2:self.coord].reshape(-1, 2)
+        return X, y[self.coord:]
+
+    def network(self, y: np.ndarray) -> Network:
+        X, N = self.unpack(y)
+        return self.net.with_state(X, N)
+
+    # ------------------------------------------------------------------ physics
+    def segments(self, X: np.ndarray, N: np.ndarray):
+        """Segment lengths, unit vectors and tensions."""
+        tp = self.topo
+        d = X[tp.seg_b] - X[tp.seg_a]
+        l = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+        u = d / l[:, None]
+        if self.E == 0.0:
+            g = np.ones_like(l)
+        else:
+            g = 1.0 - self.E * np.log(N / l)
+        return l, u, g
+
+    def transfer(self, g: np.ndarray) -> np.ndarray:
+        tp = self.topo
+        dN = np.zeros(self.nseg)
+        if self.Dm == 0.0 or self.nv == 0:
+            return dN
+        gv = g[tp.v_seg]
+        if self.cyclic:
+            q = self.Dm * (gv - np.roll(gv, -1, axis=1))
+        else:
+            q = 0.5 * self.Dm * (3.0 * gv - gv.sum(axis=1, keepdims=True))
+        return np.bincount(tp.v_seg.ravel(), q.ravel(), minlength=self.nseg)
+
+    def velocities(self, y: np.ndarray):
+        """Vertex velocities (nv, 2), interior-point velocities (nip, 2), dN/dt, and for st
+        the fraction rates."""
+        tp = self.topo
+        X, N = self.unpack(y)
+        l, u, g = self.segments(X, N)
+        mu = self.mu
+        # ---- vertices: net force
+        e = u[tp.v_seg] * tp.v_sign[:, :, None]
+        gv = g[tp.v_seg]
+        lv = l[tp.v_seg]
+        F = np.einsum("vk,vkd->vd", gv, e)
+        if self.model == "st":
+            return self._st(X, l, u, g, e, lv, F, N)
+        if self.drag == "sum":
+            V = F / lv.sum(axis=1)[:, None]
+        elif self.drag == "half":
+            V = 2.0 * F / lv.sum(axis=1)[:, None]
+        else:
+            V = _solve_vertex(lv, e, 0.0 if self.model == "vf" else mu, F)
+        # ---- interior points
+        up, un = u[tp.ip_prev], u[tp.ip_next]
+        gp, gn = g[tp.ip_prev], g[tp.ip_next]
+        h = 0.5 * (l[tp.ip_prev] + l[tp.ip_next])
+        t = up + un
+        t /= np.sqrt(t[:, 0] ** 2 + t[:, 1] ** 2)[:, None]
+        nrm = np.column_stack([-t[:, 1], t[:, 0]])
+        Fi = gn[:, None] * un - gp[:, None] * up
+        Fn = np.einsum("ij,ij->i", Fi, nrm) / h
+        W = Fn[:, None] * nrm
+        if self.model == "vfst":
+            Ft = np.einsum("ij,ij->i", Fi, t) / (mu * h)
+            W = W + Ft[:, None] * t
+        dN = self.transfer(g)
+        return V, W, dN, None
+
+    def _st_matrix(self, X, e, lv):
+        """(2 nv, 2 nv) drag matrix of the vertices in the st model (see module docs)."""
+        nv, mu = self.nv, self.mu
+        fa, fb, ra, rb = self._fa, self._fb, self._ra, self._rb
+        c = X[fb] - X[fa]
+        Lf = np.sqrt(c[:, 0] ** 2 + c[:, 1] ** 2)
+        tf = c / Lf[:, None]
+        nn = np.eye(2)[None] - tf[:, :, None] * tf[:, None, :]
+        K = np.zeros((nv, 2, nv, 2))
+        for i in range(self._nf):
+            a, b = ra[i], rb[i]
+            if a >= 0:
+                K[a, :, a, :] += Lf[i] / 3 * nn[i]
+            if b >= 0:
+                K[b, :, b, :] += Lf[i] / 3 * nn[i]
+            if a >= 0 and b >= 0:
+                K[a, :, b, :] += Lf[i] / 6 * nn[i]
+                K[b, :, a, :] += Lf[i] / 6 * nn[i]
+        ee = np.einsum("vk,vki,vkj->vij", 0.5 * mu * lv, e, e)
+        idx = np.arange(nv)
+        K[idx, :, idx, :] += ee
+        return K.reshape(2 * nv, 2 * nv)
+
+    def _st(self, X, l, u, g, e, lv, F, N):
+        tp = self.topo
+        mu, nv = self.mu, self.nv
+        if self.drag == "normal" and nv:
+            K = self._st_matrix(X, e, lv)
+            V = np.linalg.solve(K, F.ravel()).reshape(nv, 2)
+        elif nv:
+            s = lv.sum(axis=1)[:, None]
+            V = F / s if self.drag == "sum" else 2.0 * F / s
+        else:
+            V = np.zeros((0, 2))
+        # interior: slide along the chord with the Marangoni velocity (lab frame)
+        Vfull = np.zeros((tp.n_points, 2))
+        Vfull[tp.vp] = V
+        A, B = X[tp.ip_A], X[tp.ip_B]
+        c = B - A
+        L = np.sqrt(c[:, 0] ** 2 + c[:, 1] ** 2)
+        t = c / L[:, None]
+        h = 0.5 * (l[tp.ip_prev] + l[tp.ip_next])
+        vt = (g[tp.ip_next] - g[tp.ip_prev]) / (mu * h)
+        f = (np.einsum("ij,ij->i", X[tp.ip] - A, c) / (L * L)) if len(tp.ip) else np.zeros(0)
+        rigid = (1 - f)[:, None] * Vfull[tp.ip_A] + f[:, None] * Vfull[tp.ip_B]
+        fdot = (vt - np.einsum("ij,ij->i", rigid, t)) / L
+        W = rigid + (fdot * L)[:, None] * t
+        return V, W, self.transfer(g), fdot
+
+    def rhs(self, y: np.ndarray) -> np.ndarray:
+        """dy/dt."""
+        V, W, dN, fdot = self.velocities(y)
+        if self.model == "st":
+            return np.concatenate([V.ravel(), fdot, dN])
+        return np.concatenate([V.ravel(), W.ravel(), dN])
+
+    def max_rates(self, y: np.ndarray, ydot: np.ndarray | None = None):
+        """(max point speed, max |dN/dt|) at state ``y``."""
+        V, W, dN, _ = self.velocities(y)
+        sp = 0.0
+        if len(V):
+            sp = max(sp, float(np.max(np.hypot(V[:, 0], V[:, 1]))))
+        if len(W):
+            sp = max(sp, float(np.max(np.hypot(W[:, 0], W[:, 1]))))
+        return sp, float(np.max(np.abs(dN))) if len(dN) else 0.0
+
+    def spectral_radius_bound(self, y: np.ndarray) -> float:
+        """An upper estimate (Gershgorin-type) of the spectral radius of d(rhs)/dy."""
+        tp = self.topo
+        X, N = self.unpack(y)
+        l, u, g = self.segments(X, N)
+        E, mu = self.E, self.mu
+        rho = 0.0
+        if self.nip:
+            lp, ln = l[tp.ip_prev], l[tp.ip_next]
+            h = 0.5 * (lp + ln)
+            gmax = np.maximum(np.abs(g[tp.ip_prev]), np.abs(g[tp.ip_next]))
+            c = (0.0 if self.model == "st" else 1.0) * gmax
+            if self.model != "vf":
+                c = c + E / mu
+            rho = max(rho, float(np.max(2.0 * c * (1 / lp + 1 / ln) / h)))
+        if self.nv:
+            lv = l[tp.v_seg]
+            gv = np.abs(g[tp.v_seg])
+            e = u[tp.v_seg] * tp.v_sign[:, :, None]
+            jac = 2.0 * np.sum((gv + E) / lv, axis=1)
+            if self.drag == "sum":
+                minv = 1.0 / lv.sum(axis=1)
+            elif self.drag == "half":
+                minv = 2.0 / lv.sum(axis=1)
+            elif self.model == "st":
+                K = self._st_matrix(X, e, lv)
+                minv = 1.0 / max(float(np.linalg.eigvalsh(K).min()), 1e-300)
+            else:
+                minv = 1.0 / _min_eig_vertex(lv, e, 0.0 if self.model == "vf" else mu)
+            rho = max(rho, float(np.max(jac * minv)))
+            if self.Dm > 0 and E > 0:
+                rho = max(rho, float(2.0 * self.Dm * E / np.min(N[tp.v_seg])))
+        return rho
+
+
+def _vertex_matrix(lv, e, cmu):
+    # M = sum_i (l_i/2) [I + (c mu - 1) e_i e_i^T]
+    w = 0.5 * lv
+    k = cmu - 1.0
+    a = np.sum(w * (1 + k * e[:, :, 0] ** 2), axis=1)
+    b = np.sum(w * k * e[:, :, 0] * e[:, :, 1], axis=1)
+    d = np.sum(w * (1 + k * e[:, :, 1] ** 2), axis=1)
+    return a, b, d
+
+
+def _solve_vertex(lv, e, cmu, F):
+    a, b, d = _vertex_matrix(lv, e, cmu)
+    det = a * d - b * b
+    return np.column_stack([(d * F[:, 0] - b * F[:, 1]) / det,
+                            (a * F[:, 1] - b * F[:, 0]) / det])
+
+
+def _min_eig_vertex(lv, e, cmu):
+    a, b, d = _vertex_matrix(lv, e, cmu)
+    m, r = 0.5 * (a + d), np.sqrt(0.25 * (a - d) ** 2 + b * b)
+    return np.maximum(m - r, 1e-300)
+
+
+def check_state(t: float, y: np.ndarray, dyn: Dynamics, *, max_speed: float = 1e8):
+    """Raise :class:`SimulationError` for a non-finite state or non-positive molecules."""
+    if not np.all(np.isfinite(y)):
+        bad = int(np.nonzero(~np.isfinite(y))[0][0])
+        what = "position" if bad < dyn.coord else "molecules N"
+        raise SimulationError("non-finite state", t=t, quantity=what, value=float(y[bad]))
+    N = y[dyn.coord:]
+    if len(N) and np.min(N) <= 0:
+        raise SimulationError("molecules on a segment became non-positive (transfer too "
+                              "strong for the segment length?)", t=t, quantity="min N",
+                              value=float(np.min(N)))
