@@ -1,0 +1,270 @@
+"""``foamt1 run``: input(s) -> l1(t) -> fit -> report.
+
+Examples
+--------
+``foamt1 run sds.csv --gamma-eq 0.038 --d2 0.072 -o out/sds``
+``foamt1 run a.avi b.avi c.avi --gamma-eq 0.048 --global -o out/blg``
+
+INPUT is a CSV of l1(t) (see :mod:`pipeline.inputs`) or a video / folder of frames (stage one,
+:mod:`pipeline.extract`, runs first). With one input, OUTDIR is the report; with several, OUTDIR
+holds one report per input (``OUTDIR/<name>/``), a combined ``summary.csv`` / ``summary.md``
+and, with ``--global``, ``OUTDIR/global/``. One failed input is reported in the summary
+without stopping the others. OUTDIR is written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".wmv", ".tif",
+                  ".tiff")
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("inputs", nargs="+", metavar="INPUT",
+                        help="CSV of l1(t), video file or folder of frames")
+    parser.add_argument("--gamma-eq", dest="gamma_eq", type=float, required=True,
+                        help="equilibrium surface tension, N/m (e.g. 0.038 for SDS)")
+    parser.add_argument("--d1", type=float, default=None,
+                        help="fixed-pin spacing d1, m (default: calibration, else 0.04)")
+    parser.add_argument("--d2", type=float, default=None,
+                        help="pin-pair distance d2, m (needed for CSV input without sidecar)")
+    parser.add_argument("--w", type=float, default=None, help="d2/d1 directly (instead of --d2)")
+    parser.add_argument("--l0", type=float, default=0.05,
+                        help="initial new-film length of the simulation, units of d1 "
+                        "(default 0.05)")
+    parser.add_argument("--px-per-m", dest="px_per_m", type=float, default=None,
+                        help="scale for an l1_px column, pixels per metre")
+    parser.add_argument("--criterion", type=float, default=0.99,
+                        help="p of the p-criterion (0.99 SDS, 0.85 BLG; default 0.99)")
+    parser.add_argument("--model", default="vfst", help="vfst (default), vf, st or ds")
+    parser.add_argument("--method", default="joint", choices=("joint", "paper"),
+                        help="joint (T_lambda, mu_hat, E_hat, t0 together; default) or paper")
+    parser.add_argument("--global", dest="global_fit", action="store_true",
+                        help="also fit all inputs together with shared lambda, mu_hat, E_hat")
+    parser.add_argument("--compare", default="auto",
+                        help="comma list of other models fitted to the same data for the "
+                        "AIC/BIC table ('auto': vf when the model is vfst or st; 'none')")
+    parser.add_argument("--transfer", default=None, choices=("symmetric", "cyclic"),
+                        help="vertex surfactant transfer form")
+    parser.add_argument("--D-m", dest="Dm_hat", type=float, default=None,
+                        help="decoupled transfer coefficient Dm_hat (default 1/mu_hat)")
+    parser.add_argument("--vertex-drag", dest="vertex_drag", default=None,
+                        choices=("normal", "sum", "half"))
+    parser.add_argument("--seg-length", dest="seg_length", type=float, default=None)
+    parser.add_argument("--rtol", type=float, default=None)
+    parser.add_argument("--eq-tol", dest="eq_tol", type=float, default=None)
+    parser.add_argument("--t-max", dest="t_max", type=float, default=None)
+    parser.add_argument("--no-conf", action="store_true",
+                        help="skip conf_interval and the confidence region (faster)")
+    parser.add_argument("--region-n", type=int, default=9, help="profile grid points per axis")
+    parser.add_argument("--cache-dir", default=".foamt1-cache",
+                        help="simulation cache (default .foamt1-cache; 'none' to disable)")
+    parser.add_argument("-o", "--outdir", required=True, help="output directory")
+
+
+def _sim_params(args) -> dict:
+    out = {}
+    for k in ("transfer", "Dm_hat", "vertex_drag", "seg_length", "rtol", "eq_tol", "t_max"):
+        v = getattr(args, k, None)
+        if v is not None:
+            out[k] = v
+    return out
+
+
+def _load(path, args, workdir):
+    """-> (table DataFrame, meta dict, overlay png path or None, notes)."""
+    from pathlib import Path
+
+    from ..errors import InputError
+    from ..inputs import read_l1_csv
+
+    p = Path(path)
+    if p.suffix.lower() == ".csv":
+        inp = read_l1_csv(p, px_per_m=args.px_per_m)
+        return inp.table, inp.meta, None, list(inp.notes)
+    if p.is_dir() or p.suffix.lower() in VIDEO_SUFFIXES:
+        try:
+            from .. import extract as extract_mod
+        except ImportError:
+            raise InputError("video/frame input needs stage one (pipeline.extract), which is "
+                             "not available in this installation", str(p),
+                             "extract l1(t) to a CSV first, or update foamt1") from None
+        res = extract_mod.extract(str(p))
+        csv = Path(workdir) / f"{p.stem}_l1.csv"
+        if hasattr(res, "to_csv"):
+            res.to_csv(csv)
+        else:
+            from ..l1table import write_l1_csv
+
+            write_l1_csv(res.table, csv, getattr(res, "meta", {}))
+        inp = read_l1_csv(csv, px_per_m=args.px_per_m)
+        overlay = getattr(res, "overlay_png", None)
+        return inp.table, inp.meta, overlay, list(inp.notes)
+    if not p.exists():
+        raise InputError("input not found", str(p), "check the path")
+    raise InputError(f"unknown input type {p.suffix!r}", str(p),
+                     "give a .csv of l1(t), a video file or a folder of frames")
+
+
+def _geometry(args, meta, where):
+    from ..errors import InputError
+
+    d1 = args.d1 if args.d1 is not None else meta.get("d1_m", 0.04)
+    if args.w is not None:
+        w = args.w
+    elif args.d2 is not None:
+        w = args.d2 / d1
+    elif meta.get("w") is not None:
+        w = meta["w"]
+    elif meta.get("d2_m") is not None:
+        w = meta["d2_m"] / d1
+    else:
+        raise InputError("the device width is unknown", where,
+                         "give --d2 (m) or --w (= d2/d1); a CSV without sidecar has no "
+                         "calibration")
+    return float(d1), float(w)
+
+
+def _compare_models(args) -> list[str]:
+    c = str(args.compare).strip().lower()
+    if c == "none":
+        return []
+    if c == "auto":
+        return ["vf"] if str(args.model).lower() in ("vfst", "st") else []
+    return [m.strip() for m in c.split(",") if m.strip() and m.strip() != args.model.lower()]
+
+
+def run(args: argparse.Namespace) -> int:
+    import logging
+    import tempfile
+    import traceback
+    from pathlib import Path
+
+    import pandas as pd
+    from tqdm.auto import tqdm
+
+    from ..atomic import atomic_dir
+    from ..errors import InputError
+    from ..fit import _check_positive, fit_global, fit_l1
+    from ..report import write_report
+
+    log = logging.getLogger("foamt1.run")
+    _check_positive("gamma_eq", args.gamma_eq, "--gamma-eq")
+    if args.d1 is not None:
+        _check_positive("d1", args.d1, "--d1")
+    if not 0 < args.criterion < 1:
+        raise InputError(f"criterion must be in (0, 1), got {args.criterion!r}", "--criterion")
+    cache = None if str(args.cache_dir).lower() == "none" else args.cache_dir
+    sim_params = _sim_params(args)
+    compare = _compare_models(args)
+    single = len(args.inputs) == 1 and not args.global_fit
+    rows, loaded = [], []
+    outdir = Path(args.outdir)
+    with tempfile.TemporaryDirectory() as work, atomic_dir(outdir) as tmp:
+        names_seen: set[str] = set()
+        for path in tqdm(args.inputs, desc="inputs", disable=single):
+            name = Path(path).stem
+            while name in names_seen:
+                name += "_"
+            names_seen.add(name)
+            row = {"input": str(path), "name": name, "status": "failed", "message": ""}
+            try:
+                table, meta, overlay, notes = _load(path, args, work)
+                d1, w = _geometry(args, meta, str(path))
+                common = dict(gamma_eq=args.gamma_eq, d1_m=d1, w=w, l0=args.l0,
+                              criterion=args.criterion, sim_params=sim_params,
+                              cache_dir=cache, where=str(path))
+                res = fit_l1(table, model=args.model, method=args.method,
+                             conf=not args.no_conf, region_n=args.region_n, progress=True,
+                             **common)
+                comps = []
+                for m in compare:
+                    try:
+                        comps.append(fit_l1(table, model=m, method="joint", conf=False,
+                                            **common))
+                    except InputError as exc:
+                        notes.append(f"comparison with {m} not run: {exc}")
+                if notes:
+                    from dataclasses import replace
+
+                    res = replace(res, notes=tuple(res.notes) + tuple(notes))
+                dest = tmp if single else tmp / name
+                write_report(res, dest, overlay_png=overlay, title=f"foamt1: {name}",
+                             comparisons=comps)
+                loaded.append((name, table, d1, w))
+                row.update(status="ok" if res.success else "fit failed", message=res.message,
+                           d1_m=d1, w=w, **_summary_values(res))
+                for c in comps:
+                    row.update({f"{k}_{c.model}": v for k, v in _summary_values(c).items()
+                                if k in ("lambda", "lambda_stderr", "aic", "bic", "redchi")})
+            except InputError as exc:
+                row["message"] = str(exc)
+                log.error("%s", exc)
+            except Exception as exc:  # one bad input never kills the batch
+                row["message"] = f"{type(exc).__name__}: {exc}"
+                log.error("%s failed:\n%s", path, traceback.format_exc())
+            rows.append(row)
+        if args.global_fit and len(loaded) >= 2:
+            row = {"input": "+".join(n for n, *_ in loaded), "name": "global",
+                   "status": "failed", "message": ""}
+            try:
+                res = fit_global([t for _, t, _, _ in loaded], ws=[w for *_, w in loaded],
+                                 d1_m=[d for _, _, d, _ in loaded], gamma_eq=args.gamma_eq,
+                                 l0=args.l0, model=args.model, criterion=args.criterion,
+                                 sim_params=sim_params, conf=not args.no_conf,
+                                 region_n=args.region_n, cache_dir=cache,
+                                 where=[n for n, *_ in loaded], progress=True)
+                write_report(res, tmp / "global", title="foamt1: global fit "
+                             + ", ".join(n for n, *_ in loaded))
+                row.update(status="ok" if res.success else "fit failed", message=res.message,
+                           **_summary_values(res))
+            except Exception as exc:
+                row["message"] = f"{type(exc).__name__}: {exc}"
+                log.error("global fit failed: %s", exc)
+            rows.append(row)
+        elif args.global_fit:
+            rows.append({"input": "global", "name": "global", "status": "skipped",
+                         "message": "--global needs at least two inputs that loaded"})
+        summary = pd.DataFrame(rows)
+        if not single:
+            summary.to_csv(tmp / "summary.csv", index=False)
+            (tmp / "summary.md").write_text(_summary_md(summary), encoding="utf-8")
+        elif rows[0]["status"] == "failed":
+            (tmp / "FAILED.txt").write_text(rows[0]["message"] + "\n", encoding="utf-8")
+    n_bad = sum(r["status"] != "ok" for r in rows)
+    if single and rows[0]["status"] == "failed":
+        raise InputError(rows[0]["message"].split(": ", 1)[-1], rows[0]["input"])
+    return 0 if n_bad == 0 else 1
+
+
+def _summary_values(res) -> dict:
+    out = {"model": res.model, "method": res.method, "redchi": res.redchi, "aic": res.aic,
+           "bic": res.bic}
+    for k in ("T_lambda_s", "mu_hat", "E_hat"):
+        if k in res.values.index:
+            out[k] = res.values.loc[k, "value"]
+            out[f"{k}_stderr"] = res.values.loc[k, "stderr"]
+    for k in ("lambda", "mu", "E"):
+        if k in res.derived.index:
+            out[k] = res.derived.loc[k, "value"]
+            out[f"{k}_stderr"] = res.derived.loc[k, "stderr"]
+    return out
+
+
+def _summary_md(df) -> str:
+    cols = [c for c in ("name", "status", "model", "method", "lambda", "lambda_stderr", "mu",
+                        "mu_stderr", "E", "E_stderr", "mu_hat", "E_hat", "redchi", "message")
+            if c in df.columns]
+    lines = ["# foamt1 run: summary", "", "Units: lambda, mu in Pa·s/m; E in N/m.", "",
+             "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, r in df.iterrows():
+        cells = []
+        for c in cols:
+            v = r.get(c)
+            if isinstance(v, float):
+                cells.append(f"{v:.4g}")
+            else:
+                cells.append(str(v).replace("|", "/").replace("\n", " ")[:200])
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
