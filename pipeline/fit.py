@@ -84,27 +84,46 @@ class Region:
     best: tuple
 
     def extent(self, level: float = 0.683) -> dict[str, tuple[float, float]]:
-        """Smallest and largest grid value of each parameter inside the ``level`` region.
+        """Interval of each parameter inside the ``level`` region (its projection).
 
-        An interval that touches the grid edge means the region is open on that side (the
-        parameter is not bounded by the data there).
+        The profile over the other parameter (minimum of ``dchi2``) is compared with the
+        chi2 quantile of ``level`` (``k`` degrees of freedom, as :attr:`prob`); the crossings are
+        interpolated linearly in ``log`` between grid points. An interval ending on the grid
+        edge means the region is open on that side (see :meth:`touches_edge`).
         """
-        inside = self.prob <= level
+        from scipy.stats import chi2 as chi2dist
+
+        thr = float(chi2dist.ppf(level, df=len(self.names)))
         out = {}
         for d, n in enumerate(self.names):
-            ax = np.asarray(self.axes[d])
+            ax = np.log(np.asarray(self.axes[d], dtype=float))
+            dc = np.where(np.isfinite(self.dchi2), self.dchi2, np.inf)
             if len(self.names) == 1:
-                sel = inside
+                prof = dc
             else:
-                sel = inside.any(axis=0) if d == 0 else inside.any(axis=1)
-            vals = ax[sel]
-            out[n] = (float(vals.min()), float(vals.max())) if vals.size else (math.nan, math.nan)
+                prof = dc.min(axis=0) if d == 0 else dc.min(axis=1)
+            inside = np.nonzero(prof <= thr)[0]
+            if inside.size == 0:
+                out[n] = (math.nan, math.nan)
+                continue
+            a, b = int(inside[0]), int(inside[-1])
+            lo, hi = ax[a], ax[b]
+            # sqrt(dchi2) is close to linear in the parameter near a quadratic minimum
+            r, rt = np.sqrt(np.clip(prof, 0, None)), math.sqrt(thr)
+            if a > 0 and np.isfinite(r[a - 1]) and r[a - 1] > r[a]:
+                f = (r[a - 1] - rt) / (r[a - 1] - r[a])
+                lo = ax[a - 1] + f * (ax[a] - ax[a - 1])
+            if b < ax.size - 1 and np.isfinite(r[b + 1]) and r[b + 1] > r[b]:
+                f = (rt - r[b]) / (r[b + 1] - r[b])
+                hi = ax[b] + f * (ax[b + 1] - ax[b])
+            out[n] = (float(np.exp(lo)), float(np.exp(hi)))
         return out
 
     def touches_edge(self, level: float = 0.683) -> dict[str, bool]:
         """True where the ``level`` region reaches the edge of the grid."""
         ext = self.extent(level)
-        return {n: bool(ext[n][0] <= self.axes[d][0] or ext[n][1] >= self.axes[d][-1])
+        return {n: bool(ext[n][0] <= self.axes[d][0] * (1 + 1e-12)
+                        or ext[n][1] >= self.axes[d][-1] * (1 - 1e-12))
                 for d, n in enumerate(self.names)}
 
 
@@ -214,6 +233,7 @@ class FitResult:
         if self.region is not None:
             out["region_68"] = {k: list(v) for k, v in self.region.extent(0.683).items()}
             out["region_95"] = {k: list(v) for k, v in self.region.extent(0.954).items()}
+            out["region_997"] = {k: list(v) for k, v in self.region.extent(0.997).items()}
         return out
 
     def fit_report(self) -> str:

@@ -11,7 +11,9 @@ sidecar), ``l1_norm`` (l1 / final length). Optional: ``l1_err_m`` (m), ``ok`` (b
 Missing-data policy (stated, counted)
 -------------------------------------
 * rows whose time or length is empty/NaN are **skipped and counted** (``L1Input.n_nan``);
-  more than half of the rows NaN is an error;
+  those after the T1 (``t_s >= 0`` or no time) also raise a :class:`QualityWarning` (before the
+  T1 the new film does not exist, so NaN there is normal); more than half of the rows NaN is an
+  error;
 * rows with ``ok`` false (stage-one quality flags) are skipped and counted (``n_not_ok``);
 * a non-numeric cell (text that is not a number or empty) is an error naming row and column:
   it means the file is not what we think it is;
@@ -156,8 +158,10 @@ def validate_l1_table(df, *, where: str = "table", px_per_m: float | None = None
         ok = df["ok"].astype(str).str.strip().str.lower().isin(["true", "1", "yes"]).to_numpy()
         n_not_ok = int((keep & ~ok).sum())
         keep &= ok
-    if n_nan:
-        notes.append(f"{n_nan} row(s) with missing time or length skipped")
+    n_nan_after = int((nan & ~(t < 0)).sum())
+    if n_nan_after:
+        notes.append(f"{n_nan_after} row(s) at or after the T1 with a missing time or length "
+                     f"skipped")
     if n_not_ok:
         notes.append(f"{n_not_ok} row(s) flagged not ok by stage one skipped")
     t, l1 = t[keep], l1[keep]

@@ -256,7 +256,8 @@ class CurveSurrogate:
         g = self.geometry
         return (self.model, tuple(np.round(g.pins, 12).ravel()), round(g.l0, 12),
                 tuple(sorted(self.base_params.items())), tuple(sorted(self.run_options.items())),
-                self.q, round(self.spacing, 12), self.names, k)
+                self.q, round(self.spacing, 12), self.names,
+                None if self._runner is None else id(self._runner), k)
 
     def node_theta(self, k: tuple[int, ...]) -> dict[str, float]:
         """Parameter values of node ``k`` (integer indices, one per shape parameter)."""

@@ -74,14 +74,17 @@ def _sim_params(args) -> dict:
 
 def _load(path, args, workdir):
     """-> (table DataFrame, meta dict, overlay png path or None, notes)."""
+    import warnings
     from pathlib import Path
 
-    from ..errors import InputError
+    from ..errors import InputError, QualityWarning
     from ..inputs import read_l1_csv
 
     p = Path(path)
     if p.suffix.lower() == ".csv":
-        inp = read_l1_csv(p, px_per_m=args.px_per_m)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QualityWarning)  # kept in inp.notes instead
+            inp = read_l1_csv(p, px_per_m=args.px_per_m)
         return inp.table, inp.meta, None, list(inp.notes)
     if p.is_dir() or p.suffix.lower() in VIDEO_SUFFIXES:
         try:
@@ -98,7 +101,9 @@ def _load(path, args, workdir):
             from ..l1table import write_l1_csv
 
             write_l1_csv(res.table, csv, getattr(res, "meta", {}))
-        inp = read_l1_csv(csv, px_per_m=args.px_per_m)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QualityWarning)
+            inp = read_l1_csv(csv, px_per_m=args.px_per_m)
         overlay = getattr(res, "overlay_png", None)
         return inp.table, inp.meta, overlay, list(inp.notes)
     if not p.exists():

@@ -1,0 +1,102 @@
+"""Reading user CSVs and stage-one tables: every bad input is a clear error or a warning."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.errors import InputError, QualityWarning
+from pipeline.inputs import read_l1_csv, validate_l1_table
+
+
+def _curve(n=60):
+    t = np.linspace(-0.1, 1.0, n)
+    l1 = np.where(t < 0, np.nan, 0.04 * (1 - 0.9 * np.exp(-np.maximum(t, 0) / 0.1)))
+    return t, l1
+
+
+def _write(tmp_path, df, name="run.csv"):
+    p = tmp_path / name
+    df.to_csv(p, index=False)
+    return p
+
+
+def test_good_csv_with_nan_policy(tmp_path):
+    t, l1 = _curve()
+    p = _write(tmp_path, pd.DataFrame({"t_s": t, "l1_m": l1}))
+    inp = read_l1_csv(p)  # NaN before the T1 is normal: counted, no warning
+    n_pre = int(np.isnan(l1).sum())
+    assert inp.n_nan == n_pre and inp.n_rows == len(t) and not inp.notes
+    assert len(inp.table) == len(t) - n_pre and inp.unit == "m"
+    np.testing.assert_allclose(inp.table["l1_m"], l1[~np.isnan(l1)])
+    l1b = l1.copy()
+    l1b[[40, 41, 50]] = np.nan  # after the T1: skipped, counted and warned about
+    with pytest.warns(QualityWarning, match="3 row"):
+        inp = read_l1_csv(_write(tmp_path, pd.DataFrame({"t_s": t, "l1_m": l1b}), "b.csv"))
+    assert inp.n_nan == n_pre + 3 and len(inp.table) == len(t) - n_pre - 3
+
+
+def test_pixels_with_scale_and_sidecar(tmp_path):
+    t, l1 = _curve()
+    keep = ~np.isnan(l1)
+    df = pd.DataFrame({"frame": np.arange(keep.sum()), "t_s": t[keep], "l1_px": l1[keep] * 5000,
+                       "ok": True, "flags": ""})
+    p = _write(tmp_path, df, "l1.csv")
+    with pytest.raises(InputError, match="scale"):
+        read_l1_csv(p)
+    (tmp_path / "l1.json").write_text(json.dumps({"px_per_m": 5000.0, "d1_m": 0.04,
+                                                  "d2_m": 0.07, "w": 1.75, "fps": 50,
+                                                  "t1_frame": 5, "source": "x.avi"}))
+    inp = read_l1_csv(p)
+    assert inp.meta["w"] == 1.75 and inp.meta["d1_m"] == 0.04
+    np.testing.assert_allclose(inp.table["l1_m"], l1[keep], rtol=1e-12)
+    assert read_l1_csv(p, px_per_m=2500.0).table["l1_m"].iloc[-1] == pytest.approx(
+        2 * l1[keep][-1])
+
+
+def test_ok_false_rows_are_skipped_and_counted(tmp_path):
+    t, l1 = _curve()
+    keep = ~np.isnan(l1)
+    ok = np.ones(keep.sum(), bool)
+    ok[[3, 7]] = False
+    df = pd.DataFrame({"t_s": t[keep], "l1_m": l1[keep], "ok": ok})
+    with pytest.warns(QualityWarning, match="not ok"):
+        inp = read_l1_csv(_write(tmp_path, df))
+    assert inp.n_not_ok == 2 and len(inp.table) == keep.sum() - 2
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda d: d.rename(columns={"l1_m": "length"}), r"columns found: \['t_s', 'length'\]"),
+    (lambda d: d.rename(columns={"t_s": "time"}), "'t_s' missing"),
+    (lambda d: d.assign(l1_m=d["l1_m"].astype(object).where(d.index != 30, "abc")),
+     "non-numeric value 'abc' in column 'l1_m' at data row 31"),
+    (lambda d: d.iloc[[0, 1, 2, 3, 2, 4] + list(range(5, len(d)))], "times must increase"),
+    (lambda d: pd.concat([d.iloc[:20], d.iloc[[19]], d.iloc[20:]]), "duplicated time"),
+    (lambda d: d.iloc[:8], "valid point"),
+    (lambda d: d.assign(l1_m=0.03), "no relaxation visible"),
+    (lambda d: d.assign(l1_m=-d["l1_m"]), "non-positive length"),
+])
+def test_bad_tables(tmp_path, mutate, match):
+    t, l1 = _curve()
+    keep = ~np.isnan(l1)
+    df = pd.DataFrame({"t_s": t[keep], "l1_m": l1[keep]})
+    p = _write(tmp_path, mutate(df))
+    with pytest.raises(InputError, match=match) as ei:
+        read_l1_csv(p)
+    assert str(p) in str(ei.value)  # says where
+
+
+def test_mostly_nan_and_missing_file(tmp_path):
+    t, l1 = _curve()
+    l1 = l1.copy()
+    l1[: int(0.8 * len(l1))] = np.nan
+    with pytest.raises(InputError, match="missing time or length"):
+        validate_l1_table(pd.DataFrame({"t_s": t, "l1_m": l1}), where="mem")
+    with pytest.raises(InputError, match="not found"):
+        read_l1_csv(tmp_path / "nope.csv")
+    bad = tmp_path / "side.csv"
+    pd.DataFrame({"t_s": t, "l1_m": l1}).to_csv(bad, index=False)
+    (tmp_path / "side.json").write_text("{not json")
+    with pytest.raises(InputError, match="sidecar"):
+        read_l1_csv(bad)
