@@ -454,6 +454,27 @@ class _Problem:
         return p
 
 
+class _Evaluated:
+    """The statistics lmfit would give, for a model with no free parameter (``nvarys = 0``)."""
+
+    def __init__(self, problem: _Problem, params):
+        r = problem.residual(params)
+        self.params = params
+        self.residual = r
+        self.ndata = int(r.size)
+        self.nvarys = 0
+        self.nfev = 1
+        self.chisqr = float(r @ r)
+        self.redchi = self.chisqr / max(self.ndata, 1)
+        n = self.ndata
+        self.aic = n * math.log(max(self.chisqr, 1e-300) / n)
+        self.bic = self.aic
+        self.var_names: list[str] = []
+        self.covar = None
+        self.success = True
+        self.message = "evaluated (no free parameter)"
+
+
 def _start_T(problem: _Problem, theta: Mapping) -> float:
     """T_lambda from the p-criterion of the first run (a good start for the joint fit)."""
     from simulator.timescale import crossing_time
@@ -536,6 +557,9 @@ def _region(problem: _Problem, best, stderr: dict, n: int, redchi: float, chi2_m
     scale = redchi if (redchi > 0 and math.isfinite(redchi)) else 1.0
     for attempt in range(max_widen + 1):
         axes = _region_axes(problem, best, stderr, n, widen)
+        for r in problem.runs:
+            r.surrogate.prefetch(r.surrogate.nodes_between([a[0] for a in axes],
+                                                           [a[-1] for a in axes]))
         shape = tuple(len(a) for a in reversed(axes))
         chi2 = np.full(shape, np.nan)
         for idx in np.ndindex(*shape):
@@ -681,6 +705,8 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
         problem = _Problem(runs, names, bounds, method, criterion)
         # ---- starting point: best of a few grid nodes (nuisance parameters fitted)
         cands = [dict(start)] if start else _start_candidates(names, bounds)
+        for r in runs:
+            r.surrogate.prefetch([k for c in cands for k in r.surrogate.stencil_nodes(c)])
         best_c, best_chi = None, math.inf
         for c in cands:
             T0 = _start_T(problem, c)
@@ -690,10 +716,21 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
             if chi < best_chi:
                 best_c, best_chi = (c, T0), chi
         c, T0 = best_c
+        if names:
+            lows = [v / 2.0 for v in c.values()]
+            highs = [v * 2.0 for v in c.values()]
+            lows = [max(lo, bounds[n][0]) for lo, n in zip(lows, names, strict=True)]
+            highs = [min(hi, bounds[n][1]) for hi, n in zip(highs, names, strict=True)]
+            for r in runs:
+                r.surrogate.prefetch(r.surrogate.nodes_between(lows, highs))
         params = problem.make_params(c, T0)
         tol = 1e-3 if method == "paper" else None
-        mini, res = _minimize(problem, params, tol=tol)
-        tried.append(f"leastsq from {c}: {res.message}")
+        if any(par.vary for par in params.values()):
+            mini, res = _minimize(problem, params, tol=tol)
+            tried.append(f"leastsq from {c}: {res.message}")
+        else:  # paper method with a model without shape parameters (vf): nothing to fit
+            mini, res = None, _Evaluated(problem, params)
+            tried.append("no free parameter: T_lambda from the criterion only")
     except (SurrogateError, ValueError, RuntimeError) as exc:
         if isinstance(exc, InputError):
             raise
@@ -707,6 +744,8 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
     best = res.params
     var_names = list(res.var_names)
     cov = res.covar if getattr(res, "covar", None) is not None else None
+    if cov is None and not var_names:
+        cov = np.zeros((0, 0))
     msg = [f"converged: {res.message}", f"{len(cands)} start point(s) tried"]
     if cov is None:
         msg.append("could not estimate error bars (singular covariance)")
@@ -747,9 +786,13 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
                 outs = []
                 for sign in (1.0, -1.0):
                     problem.t_p = tp0 + sign * s_tp
-                    _, rr = _minimize(problem, best.copy(), tol=1e-6)
-                    outs.append(np.array([problem.T_of(rr.params)]
-                                         + [float(rr.params[n].value) for n in names]))
+                    if names:
+                        _, rr = _minimize(problem, best.copy(), tol=1e-6)
+                        pb = rr.params
+                    else:
+                        pb = best
+                    outs.append(np.array([problem.T_of(pb)]
+                                         + [float(pb[n].value) for n in names]))
                 problem.t_p = tp0
                 Jtp = (outs[0] - outs[1]) / (2 * s_tp)
                 bcov = bcov + np.outer(Jtp, Jtp) * s_tp ** 2

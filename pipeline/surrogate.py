@@ -263,30 +263,96 @@ class CurveSurrogate:
         """Parameter values of node ``k`` (integer indices, one per shape parameter)."""
         return {n: math.exp(ki * self.spacing) for n, ki in zip(self.names, k, strict=True)}
 
-    def _simulate(self, theta: Mapping[str, float]):
-        from simulator import Params, simulate
+    def _simulate_many(self, thetas: Sequence[Mapping[str, float]], n_workers: int = 1):
+        """SimResults (or exceptions) for several parameter sets; ``(result, cached, secs)``.
 
-        params = Params(**{**self.base_params, **theta})
-        runner = self._runner or simulate
-        if self.cache_dir is None or self._runner is not None:
-            return runner(self.model, params, self.geometry, **self.run_options), False
-        from pipeline import sweepcache as sc
-
-        inputs = sc.canonical_inputs(self.model, {f: getattr(params, f)
-                                                  for f in params.__dataclass_fields__},
-                                     self.geometry, self.run_options)
-        key = sc.point_key(inputs)
-        entry = sc.read_entry(self.cache_dir, key)
-        if entry is not None and entry.result is not None:
-            return entry.result, True
+        With an injected ``runner``: sequential calls. Otherwise through
+        :func:`pipeline.sweep.run_sweep` (same cache keys as any sweep, local processes).
+        """
         import time
 
-        t0 = time.perf_counter()
-        res = runner(self.model, params, self.geometry, **self.run_options)
-        sc.write_entry(self.cache_dir, sc.CacheEntry(key=key, model=self.model, inputs=inputs,
-                                                     result=res, error="",
-                                                     compute_s=time.perf_counter() - t0))
-        return res, False
+        from simulator import Params
+
+        out = []
+        if self._runner is not None:
+            for th in thetas:
+                t0 = time.perf_counter()
+                try:
+                    params = Params(**{**self.base_params, **th})
+                    res = self._runner(self.model, params, self.geometry, **self.run_options)
+                    out.append((res, False, time.perf_counter() - t0))
+                except (ValueError, RuntimeError) as exc:
+                    out.append((exc, False, time.perf_counter() - t0))
+            return out
+        from .sweep import run_sweep
+
+        base = Params(**{**{n: 1.0 for n in self.names}, **self.base_params})
+        df = run_sweep([dict(th) for th in thetas], model=self.model, base_params=base,
+                       geometry=self.geometry, outputs=("l1_final",),
+                       options=self.run_options, cache_dir=self.cache_dir,
+                       n_workers=max(1, min(int(n_workers), len(thetas))), progress=False,
+                       keep_results=True)
+        for _, row in df.iterrows():
+            r = row["result"]
+            if r is None:
+                out.append((RuntimeError(row["error"]), bool(row["cached"]),
+                            float(row["compute_s"])))
+            else:
+                out.append((r, bool(row["cached"]), float(row["compute_s"])))
+        return out
+
+    def _simulate(self, theta: Mapping[str, float]):
+        res, cached, _ = self._simulate_many([theta])[0]
+        if isinstance(res, Exception):
+            raise res
+        return res, cached
+
+    def prefetch(self, nodes: Sequence[tuple], n_workers: int | None = None) -> int:
+        """Simulate the missing ``nodes`` (integer indices) in parallel; returns how many ran.
+
+        Failures are not raised here; they surface when the node is used.
+        """
+        import os
+
+        todo = [tuple(int(x) for x in k) for k in nodes]
+        todo = [k for k in dict.fromkeys(todo)
+                if self._key(k) not in self._local and self._key(k) not in _MEMORY]
+        n = (os.cpu_count() or 1) if n_workers is None else int(n_workers)
+        # processes pay off only for slow simulations (DS runs in milliseconds); nodes are
+        # otherwise computed lazily, in this process, when first used
+        mean = self.compute_s / self.n_runs if self.n_runs else None
+        cheap = self.model == "ds" or (mean is not None and mean < 0.3)
+        if len(todo) < 2 or n < 2 or cheap or self._runner is not None:
+            return 0
+        outs = self._simulate_many([self.node_theta(k) for k in todo], n_workers=n)
+        ran = 0
+        for k, (res, cached, secs) in zip(todo, outs, strict=True):
+            if isinstance(res, Exception):
+                continue
+            if not cached:
+                ran += 1
+                self.n_runs += 1
+                self.compute_s += secs
+            try:
+                self._store(k, res, 0.0 if cached else secs)
+            except SurrogateError:
+                continue
+        return ran
+
+    def _store(self, k: tuple, res, secs: float) -> NodeCurve:
+        theta = self.node_theta(k)
+        try:
+            log_tq, y, lf = normalised_curve(res.t, res.l1, q=self.q,
+                                             reached_equilibrium=res.reached_equilibrium)
+        except SurrogateError as exc:
+            raise SurrogateError(f"{self.model} at {theta}: {exc} ({res.message})") from None
+        y.setflags(write=False)
+        nc = NodeCurve(theta=tuple(theta.values()), log_tq=log_tq, y=y, l1_final=lf,
+                       y0=float(self.geometry.l0 / lf), compute_s=secs)
+        key = self._key(k)
+        self._local[key] = nc
+        _MEMORY[key] = nc
+        return nc
 
     def node(self, k: tuple[int, ...]) -> NodeCurve:
         """The curve at node ``k`` (simulated on first use)."""
@@ -296,29 +362,14 @@ class CurveSurrogate:
         if hit is not None:
             self._local[key] = hit
             return hit
-        import time
-
         theta = self.node_theta(k)
-        t0 = time.perf_counter()
-        try:
-            res, cached = self._simulate(theta)
-        except (ValueError, RuntimeError) as exc:
-            raise SurrogateError(f"{self.model} simulation failed at {theta}: {exc}") from exc
-        dt = time.perf_counter() - t0
+        res, cached, secs = self._simulate_many([theta])[0]
+        if isinstance(res, Exception):
+            raise SurrogateError(f"{self.model} simulation failed at {theta}: {res}") from res
         if not cached:
             self.n_runs += 1
-            self.compute_s += dt
-        try:
-            log_tq, y, lf = normalised_curve(res.t, res.l1, q=self.q,
-                                             reached_equilibrium=res.reached_equilibrium)
-        except SurrogateError as exc:
-            raise SurrogateError(f"{self.model} at {theta}: {exc} ({res.message})") from None
-        y.setflags(write=False)
-        nc = NodeCurve(theta=tuple(theta.values()), log_tq=log_tq, y=y, l1_final=lf,
-                       y0=float(self.geometry.l0 / lf), compute_s=0.0 if cached else dt)
-        self._local[key] = nc
-        _MEMORY[key] = nc
-        return nc
+            self.compute_s += secs
+        return self._store(k, res, 0.0 if cached else secs)
 
     @property
     def n_nodes(self) -> int:
@@ -419,6 +470,12 @@ class CurveSurrogate:
         if not res.reached_equilibrium:
             raise SurrogateError(f"direct run did not reach equilibrium: {res.message}")
         return np.asarray(res.t), np.asarray(res.l1) / res.l1_final, res.l1_final
+
+    def stencil_nodes(self, theta) -> list[tuple]:
+        """Node indices that an evaluation at ``theta`` needs."""
+        st = self._stencil(self._check_theta(theta))
+        return [tuple(int(st[d][0][i]) for d, i in enumerate(idx))
+                for idx in np.ndindex(*[len(x[0]) for x in st])]
 
     def nodes_between(self, lows: Sequence[float], highs: Sequence[float]) -> list[tuple]:
         """Node indices whose stencils cover the box ``[lows, highs]`` (for prefetching)."""

@@ -168,3 +168,41 @@ def test_global_fit_shares_parameters_and_narrows():
     sE = g.values.loc["E_hat", "stderr"]
     assert sE < min(s.values.loc["E_hat", "stderr"] for s in singles)
     assert abs(g.values.loc["E_hat", "value"] - E) < 4 * sE
+
+
+def _fake_vf(model, params, geometry, **opts):
+    # VF stand-in: one fixed shape (single exponential), no shape parameter
+    t = np.linspace(0, 60, 6001)
+    l0, lf = geometry.l0, geometry.l1_equilibrium_estimate()
+    return SimResult(model=model, params=params, geometry=geometry,
+                     columns={"t": t, "l1": lf - (lf - l0) * np.exp(-t)},
+                     reached_equilibrium=True)
+
+
+def test_model_without_shape_parameters_and_comparison_by_aic():
+    sg.clear_memory_cache()
+    w = 1.8
+    geom = sim.Geometry.symmetric(w)
+    s2 = sg.CurveSurrogate("vfst", geom, runner=_fake2)
+    s0 = sg.CurveSurrogate("vf", geom, runner=_fake_vf)
+    t = np.arange(0, 0.6, 1 / 500)
+    rng = np.random.default_rng(2)
+    y = s2.l1_norm(t / 0.02, {"mu_hat": 0.3, "E_hat": 2.0}) * 0.05
+    df = pd.DataFrame({"t_s": t, "l1_m": y + rng.normal(0, 1e-4, t.size)})
+    full = fit_l1(df, gamma_eq=GAMMA, w=w, model="vfst", surrogate=s2, conf=False)
+    vf = fit_l1(df, gamma_eq=GAMMA, w=w, model="vf", surrogate=s0, conf=False)
+    assert full.success and vf.success
+    assert vf.nvarys == 3 and "mu_hat" not in vf.values.index
+    assert vf.aic > full.aic + 10 and vf.bic > full.bic + 10  # the wrong model loses clearly
+    paper = fit_l1(df, gamma_eq=GAMMA, w=w, model="vf", method="paper", criterion=0.9,
+                   surrogate=s0, conf=False)
+    assert paper.success and paper.nvarys == 0
+    # T_lambda = t_0.9(data) / tau_0.9(curve), with tau_0.9 = ln((1 - y0) / 0.1) exactly
+    y0 = geom.l0 / geom.l1_equilibrium_estimate()
+    from simulator.timescale import crossing_time
+
+    y_data = df["l1_m"].to_numpy() / paper.inputs["plateau"]["value"]  # paper: plateau-normalised
+    t90 = crossing_time(t, y_data, 0.9)
+    assert paper.values.loc["T_lambda_s", "value"] == pytest.approx(
+        t90 / math.log((1 - y0) / 0.1), rel=1e-3)
+    assert np.isfinite(paper.values.loc["T_lambda_s", "stderr"])

@@ -108,3 +108,14 @@ def test_unconverged_node_is_a_clear_error():
     s = sg.CurveSurrogate("ds", G, runner=runner)
     with pytest.raises(sg.SurrogateError, match="before equilibrium"):
         s.l1_norm([0.5], {"E_hat": 1.0})
+
+
+def test_disk_cache_through_the_sweep_engine(tmp_path):
+    sg.clear_memory_cache()
+    s = sg.CurveSurrogate("ds", G, cache_dir=tmp_path)
+    y1 = s.l1_norm([0.5, 1.0], {"E_hat": 0.6})
+    assert s.n_runs > 0 and any(tmp_path.rglob("*.pkl"))
+    sg.clear_memory_cache()
+    s2 = sg.CurveSurrogate("ds", G, cache_dir=tmp_path)
+    np.testing.assert_array_equal(s2.l1_norm([0.5, 1.0], {"E_hat": 0.6}), y1)
+    assert s2.n_runs == 0  # every node read from disk
