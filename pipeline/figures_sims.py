@@ -79,19 +79,21 @@ def total_length(result, which: int) -> float:
 
 
 def resample(result, n: int = 300) -> dict[str, np.ndarray]:
-    """History columns interpolated onto ``n`` times: half uniform, half geometric in t (to keep
-    the fast early rise), always including the first and last recorded step."""
+    """At most ``n`` of the recorded steps (no interpolation: every row is a state of the run),
+    chosen nearest to a time grid that is half uniform, half geometric in t (to keep the fast
+    early rise), always including the first and last step."""
     t = np.asarray(result.columns["t"], dtype=float)
     tf = t[-1]
     grid = np.linspace(t[0], tf, n // 2)
     if tf > 0:
         first = t[1] if len(t) > 1 and t[1] > 0 else tf * 1e-4
         grid = np.concatenate([grid, np.geomspace(max(first, tf * 1e-5), tf, n - n // 2)])
-    grid = np.unique(np.concatenate([grid, [t[0], tf]]))
-    out = {"t": grid}
+    idx = np.clip(np.searchsorted(t, grid), 0, len(t) - 1)
+    idx = np.unique(np.concatenate([idx, [0, len(t) - 1]]))
+    out = {"t": t[idx]}
     for c in CURVE_COLUMNS:
         if c in result.columns:
-            out[c] = np.interp(grid, t, np.asarray(result.columns[c], dtype=float))
+            out[c] = np.asarray(result.columns[c], dtype=float)[idx]
     return out
 
 
@@ -155,7 +157,8 @@ def _new_figure(nrows: int = 1, ncols: int = 1, size=(6.4, 4.2)):
 # fig:r1, fig:r2, fig:r3 -- three panels of time series
 # --------------------------------------------------------------------------------------------
 
-def _three_panels(curv, key: str, title: str):
+def _three_panels(curv, key: str, title: str, *, xmax: float | None = None,
+                  logx: bool = False):
     fig, axes = _new_figure(3, 1, size=(6.0, 9.0))
     (a,), (b,), (c,) = axes
     values = sorted(curv[key].unique()) if len(curv) else []
@@ -182,6 +185,11 @@ def _three_panels(curv, key: str, title: str):
     ins_c.set_title(r"vertex segments $\gamma_{i_0}$", fontsize=7)
     for ax in (ins_b, ins_c):
         ax.tick_params(labelsize=6)
+    for ax in (a, b, c, ins_b, ins_c):
+        if logx:
+            ax.set_xscale("log")
+        elif xmax is not None and math.isfinite(xmax) and xmax > 0:
+            ax.set_xlim(0, xmax)
     for ax in (a, b, c):
         ax.set_xlabel(r"t ($T_\lambda$)")
     a.set_title(f"{title}\n(solid: $l_1$, dashed: $l_2$; simulation)", fontsize=9)
@@ -204,7 +212,12 @@ def build_r1(cfg: FigureConfig) -> FigureResult:
     labels = ("mu_hat", "E_hat", "Dm_hat")
     curv = curves(df, labels)
     verdicts = verdicts_r1(summary(df, labels), curv)
-    fig = _three_panels(curv, key, rf"{cfg.model.upper()}: $\hat E$ = 1, $\hat D_m$ = 0")
+    if len(curv):
+        curv_plot = curv[curv.t > 0]
+    else:
+        curv_plot = curv
+    fig = _three_panels(curv_plot, key, rf"{cfg.model.upper()}: $\hat E$ = 1, $\hat D_m$ = 0 "
+                        "(log time axis)", logx=True)
     return FigureResult(
         name="fig_r1",
         caption=r"ST+VF model results for different $\hat{\mu}$, with $\hat E = 1$ and $D_m = 0$,"
@@ -279,7 +292,7 @@ def build_r2(cfg: FigureConfig) -> FigureResult:
     curv = curves(df, labels)
     summ = summary(df, labels)
     fig = _three_panels(curv, key, rf"{cfg.model.upper()}: $\hat E$ = 1, "
-                        r"$\hat D_m = 1/\hat\mu$")
+                        r"$\hat D_m = 1/\hat\mu$", xmax=2.0 * float(summ.t99.max()))
     return FigureResult(
         name="fig_r2",
         caption=r"ST+VF model results with surfactant transfer across the vertex, with "
@@ -345,7 +358,8 @@ def build_r3(cfg: FigureConfig) -> FigureResult:
     labels = ("mu_hat", "E_hat")
     curv = curves(df, labels)
     summ = summary(df, labels)
-    fig = _three_panels(curv, key, rf"{cfg.model.upper()}: $\hat\mu = \hat D_m$ = 1")
+    fig = _three_panels(curv, key, rf"{cfg.model.upper()}: $\hat\mu = \hat D_m$ = 1",
+                        xmax=2.0 * float(summ.t99.max()))
     return FigureResult(
         name="fig_r3",
         caption=r"ST+VF model results with varying elasticity $\hat{E}$. Here $\hat{\mu} = "
@@ -368,8 +382,10 @@ def verdicts_r3(summ, curv) -> list[Verdict]:
     if not summ.success.all():
         return _failed_verdicts(summ, claims)
     s = summ.sort_values("E_hat")
-    out = [Verdict(claims[0], "t80 increasing with E_hat", f"t80 = {_fmt(s.t80)}",
-                   status_of(_increasing(s.t80)))]
+    a80, a99 = _increasing(s.t80), _increasing(s.t99)
+    st = AGREES if a80 and a99 else (PARTLY if a80 or a99 else DISAGREES)
+    out = [Verdict(claims[0], "t80 and t99 (times to 80 % and 99 % of the final l1) "
+                   "increasing with E_hat", f"t80 = {_fmt(s.t80)}; t99 = {_fmt(s.t99)}", st)]
     g0 = np.array([curv[curv.E_hat == e].gamma1_mean.iloc[0] for e in s.E_hat])
     spread = float(np.ptp(g0))
     out.append(Verdict(claims[1], "mean gamma on l1 at t = 0 for each E_hat (Langmuir: "
@@ -491,6 +507,9 @@ def build_U6(cfg: FigureConfig) -> FigureResult:
         if len(d):
             ax.plot(d.t, d.l1, color=f"C{i}", ls=":" if name.endswith("E=0") and "VF+ST" in name
                     else "-", label=name)
+    t99 = summ.t99[np.isfinite(summ.t99)]
+    if len(t99):
+        ax.set_xlim(0, 1.5 * float(t99.max()))
     ax.set_xlabel(r"t ($T_\lambda$; DS: $\mu/\gamma_{eq}$ = 1)")
     ax.set_ylabel(r"$l_1$ ($d_1$)")
     ax.set_title(r"$l_1(t)$ after a T1, $\hat\mu$ = 1 (simulation)", fontsize=9)

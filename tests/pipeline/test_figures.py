@@ -126,8 +126,8 @@ def test_fig_r1_no_transfer(written, cache):
     assert (s.Gamma1_final < 1).all() and (s.Gamma2_final > 1).all()
     assert (s.gamma1_final > 1).all() and (s.gamma2_final < 1).all()
     # no transfer: each film keeps its molecules, so Gamma1_mean * l1 = l0 at all times
-    # (round-off on the recorded steps; the CSV is resampled by linear interpolation)
-    assert np.allclose(c.Gamma1_mean * c.l1, S._l0(), rtol=1e-3)
+    # to round-off (the CSV keeps recorded steps, not interpolated values)
+    assert np.allclose(c.Gamma1_mean * c.l1, S._l0(), rtol=1e-10)
     cfg = F.FigureConfig(quick=True, cache_dir=cache, n_workers=1, progress=False)
     df = S.run_points(S._r_points(cfg, "r1")[0], cfg)
     assert df.cached.all()
@@ -169,7 +169,8 @@ def test_fig_r3_final_tension_is_conservation_not_inverse(written):
     c = results["fig_r3"].data
     assert np.allclose(c.groupby("E_hat").gamma1_mean.first(), 1.0, atol=1e-12)
     v = _verdicts(results, "fig_r3")
-    assert v[0].status == F.AGREES and v[1].status == F.DISAGREES
+    assert v[0].status == (F.AGREES if S._increasing(s.t99) else F.PARTLY)
+    assert v[1].status == F.DISAGREES
     assert v[3].status == F.DISAGREES
 
 
