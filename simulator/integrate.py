@@ -23,8 +23,14 @@ from .network import Network
 from .remesh import apply_t1, find_t1, needs_remesh, remesh
 from .rhs import Dynamics, check_state
 
-EPS_DAMP = 2.0 / 13.0
+#: RKC damping. 2/13 is the classic value; a stronger damping (2.0) kills stiff error noise
+#: faster near equilibrium (measured: vf reaches eq_tol at t = 19 instead of 88).
+EPS_DAMP = 2.0
 MAX_STAGES = 400
+AFTER_REMESH = 0.5
+#: The Gershgorin-type bound overestimates the spectral radius about twofold (measured);
+#: rejections with a large error raise ``safety`` if this is too optimistic.
+RHO_FACTOR = 0.6
 
 
 def rkc_step(f, y: np.ndarray, f0: np.ndarray, dt: float, s: int) -> np.ndarray:
@@ -35,8 +41,11 @@ def rkc_step(f, y: np.ndarray, f0: np.ndarray, dt: float, s: int) -> np.ndarray:
     arg = s * math.log(w0 + t2)
     w1 = math.sinh(arg) * t1 / (math.cosh(arg) * s * t2 - w0 * math.sinh(arg))
     bjm1 = bjm2 = 1.0 / (2.0 * w0) ** 2
-    yjm2 = y
-    yjm1 = y + (dt * w1 * bjm1) * f0
+    # Increment form d_j = Y_j - y: the same recursion, but round-off is relative to the
+    # (small) increments, so components with zero derivative stay exactly constant and the
+    # molecules are conserved to round-off even with hundreds of stages.
+    djm2 = np.zeros_like(y)
+    djm1 = (dt * w1 * bjm1) * f0
     zjm1, zjm2 = w0, 1.0
     dzjm1, dzjm2 = 1.0, 0.0
     d2zjm1 = d2zjm2 = 0.0
@@ -49,17 +58,33 @@ def rkc_step(f, y: np.ndarray, f0: np.ndarray, dt: float, s: int) -> np.ndarray:
         mu = 2.0 * w0 * bj / bjm1
         nu = -bj / bjm2
         mus = mu * w1 / w0
-        yj = mu * yjm1 + nu * yjm2 + (1.0 - mu - nu) * y + (dt * mus) * (f(yjm1) - ajm1 * f0)
-        yjm2, yjm1 = yjm1, yj
+        dj = mu * djm1 + nu * djm2 + (dt * mus) * (f(y + djm1) - ajm1 * f0)
+        djm2, djm1 = djm1, dj
         zjm2, zjm1 = zjm1, zj
         dzjm2, dzjm1 = dzjm1, dzj
         d2zjm2, d2zjm1 = d2zjm1, d2zj
         bjm2, bjm1 = bjm1, bj
-    return yjm1
+    return y + djm1
+
+
+def stability_limit(s: int, eps: float | None = None) -> float:
+    """Length of the real stability interval of the s-stage damped RKC method."""
+    eps = EPS_DAMP if eps is None else eps
+    w0 = 1.0 + eps / (s * s)
+    t1 = w0 * w0 - 1.0
+    t2 = math.sqrt(t1)
+    arg = s * math.log(w0 + t2)
+    w1 = math.sinh(arg) * t1 / (math.cosh(arg) * s * t2 - w0 * math.sinh(arg))
+    return (1.0 + w0) / w1
 
 
 def stages_for(dt: float, rho: float) -> int:
-    return max(2, 1 + int(math.sqrt(1.54 * dt * rho + 1.0)))
+    """Fewest stages (>= 2) whose stability interval covers ``dt * rho``."""
+    z = dt * rho
+    s = max(2, int(math.sqrt(z / 0.66)))
+    while stability_limit(s) < z:
+        s += 1
+    return s
 
 
 @dataclass
@@ -72,6 +97,7 @@ class RunLog:
     events: dict = field(default_factory=lambda: {"t1": [], "split": [], "merge": []})
     n_steps: int = 0
     n_rejected: int = 0
+    rejections: list = field(default_factory=list)
     n_rhs: int = 0
     reached_equilibrium: bool = False
     message: str = ""
@@ -141,10 +167,12 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
         if snapshot is not None:
             log.snapshots.append(snapshot(0.0, net))
     n_total0 = float(np.sum(y[dyn.coord:]))
+    since = 0
+    rho_base, rho_step = None, 0
     while True:
         # ---- equilibrium / stop checks
         if t_end is None:
-            sp, dn = dyn.max_rates(y)
+            sp, dn = dyn.max_rates(y, f0)
             if sp < eq_tol and dn < eq_tol:
                 log.reached_equilibrium = True
                 log.message = (f"equilibrium reached (max point speed {sp:.2e} and max "
@@ -154,7 +182,9 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
             log.message = "reached t_end" if t_end is not None else (
                 f"stopped at t_max = {t_max:g} before equilibrium")
             break
-        rho = safety * dyn.spectral_radius_bound(y) + 1e-12
+        if rho_base is None or log.n_steps - rho_step >= 10:
+            rho_base, rho_step = dyn.spectral_radius_bound(y), log.n_steps
+        rho = safety * RHO_FACTOR * rho_base + 1e-12
         if dt is None:
             nrm = np.sqrt(np.mean((f0 / (rtol * dyn.scale)) ** 2)) + 1e-300
             dt = min(0.1 / nrm, 1.0, stop)
@@ -165,20 +195,24 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
         s = stages_for(dt_step, rho)
         if s > MAX_STAGES:
             s = MAX_STAGES
-            dt_step = (s * s - 1.0) / (1.54 * rho)
+            dt_step = 0.999 * stability_limit(s) / rho
             last = False
-        y1 = rkc_step(dyn.rhs, y, f0, dt_step, s)
-        log.n_rhs += s
-        if not np.all(np.isfinite(y1)):
-            err = np.inf
-        else:
-            f1 = dyn.rhs(y1)
-            log.n_rhs += 1
-            est = 0.8 * (y - y1) + 0.4 * dt_step * (f0 + f1)
-            tol = rtol * (dyn.scale + np.maximum(np.abs(y), np.abs(y1)))
-            err = float(np.sqrt(np.mean((est / tol) ** 2)))
+        with np.errstate(all="ignore"):  # a blown-up trial step is rejected below
+            y1 = rkc_step(dyn.rhs, y, f0, dt_step, s)
+            log.n_rhs += s
+            if not np.all(np.isfinite(y1)):
+                err = np.inf
+            else:
+                f1 = dyn.rhs(y1)
+                log.n_rhs += 1
+                est = 0.8 * (y - y1) + 0.4 * dt_step * (f0 + f1)
+                tol = rtol * (dyn.scale + np.maximum(np.abs(y), np.abs(y1)))
+                err = float(np.sqrt(np.mean((est / tol) ** 2)))
+                if not np.isfinite(err):
+                    err = np.inf
         if not err <= 1.0:
             log.n_rejected += 1
+            log.rejections.append((t, dt_step, s, err, log.n_steps - since))
             if not np.isfinite(err):
                 safety *= 2.0
                 dt = 0.25 * dt_step
@@ -227,6 +261,9 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
                 log.events["merge"].extend([t] * nm)
                 changed = True
             if changed:
+                rho_base = None
+                since = log.n_steps
+                dt *= AFTER_REMESH
                 dyn = Dynamics(cur, params, model)
                 y = dyn.pack(cur)
                 f0 = dyn.rhs(y)

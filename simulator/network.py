@@ -214,6 +214,7 @@ class Topology:
     v_seg: np.ndarray
     v_sign: np.ndarray
     v_film: np.ndarray
+    v_seg2: np.ndarray
 
 
 def compile_topology(net: Network) -> Topology:
@@ -234,14 +235,16 @@ def compile_topology(net: Network) -> Topology:
             ip_next.append(k + m)
             ip_A.append(f[0])
             ip_B.append(f[-1])
-        touching.setdefault(int(f[0]), []).append((k, 1, fi, int(f[-1])))
-        touching.setdefault(int(f[-1]), []).append((k + n - 1, -1, fi, int(f[0])))
+        touching.setdefault(int(f[0]), []).append((k, 1, fi, int(f[-1]), k + min(1, n - 1)))
+        touching.setdefault(int(f[-1]), []).append((k + n - 1, -1, fi, int(f[0]),
+                                                    k + max(n - 2, 0)))
         k += n
     film_start.append(k)
     vp = np.nonzero(net.kind == VERTEX)[0]
     v_seg = np.zeros((len(vp), 3), dtype=np.int64)
     v_sign = np.zeros((len(vp), 3))
     v_film = np.zeros((len(vp), 3), dtype=np.int64)
+    v_seg2 = np.zeros((len(vp), 3), dtype=np.int64)
     for r, v in enumerate(vp):
         inc = touching.get(int(v), [])
         if len(inc) != 3:
@@ -252,9 +255,10 @@ def compile_topology(net: Network) -> Topology:
         first = min(joins or inc, key=lambda e: e[2])
         rest = sorted((e for e in inc if e is not first), key=lambda e: -net.X[e[3], 1])
         for c, e in enumerate([first, *rest]):
-            v_seg[r, c], v_sign[r, c], v_film[r, c] = e[0], e[1], e[2]
+            v_seg[r, c], v_sign[r, c], v_film[r, c], v_seg2[r, c] = e[0], e[1], e[2], e[4]
     arr = lambda a: np.asarray(a, dtype=np.int64)  # noqa: E731
     return Topology(n_points=len(net.X), seg_a=arr(seg_a), seg_b=arr(seg_b),
                     seg_film=arr(seg_film), film_start=arr(film_start), ip=arr(ip),
                     ip_prev=arr(ip_prev), ip_next=arr(ip_next), ip_A=arr(ip_A), ip_B=arr(ip_B),
-                    vp=vp.astype(np.int64), v_seg=v_seg, v_sign=v_sign, v_film=v_film)
+                    vp=vp.astype(np.int64), v_seg=v_seg, v_sign=v_sign, v_film=v_film,
+                    v_seg2=v_seg2)

@@ -12,6 +12,33 @@ import numpy as np
 
 from .network import INTERIOR, VERTEX, Network
 
+#: Split with a limited linear reconstruction of Gamma (second order) rather than giving both
+#: halves the same concentration (first order in the segment length).
+LINEAR_SPLIT = True
+
+
+def _slope(P, Nl, j) -> float:
+    """Minmod-limited slope dGamma/ds of segment j of a film (0 at a single segment)."""
+    def seg(k):
+        d = P[k + 1] - P[k]
+        l = float(np.hypot(d[0], d[1]))
+        return Nl[k] / l, l
+
+    g, l = seg(j)
+    slopes = []
+    if j > 0:
+        gm, lm = seg(j - 1)
+        slopes.append((g - gm) / (0.5 * (l + lm)))
+    if j < len(Nl) - 1:
+        gp, lp = seg(j + 1)
+        slopes.append((gp - g) / (0.5 * (l + lp)))
+    if not slopes:
+        return 0.0
+    if len(slopes) == 1:  # end segment: one-sided slope, limited to keep both halves > 0
+        return float(np.clip(slopes[0], -2.0 * g / l, 2.0 * g / l))
+    a, b = slopes
+    return 0.0 if a * b <= 0 else (a if abs(a) < abs(b) else b)
+
 
 def needs_remesh(net: Network, l_min: float, l_max: float) -> bool:
     """True if some segment is longer than ``l_max`` or a film of several segments has one
@@ -52,10 +79,12 @@ def remesh(net: Network, l_min: float, l_max: float) -> tuple[Network, int, int]
         j = 0
         while j < len(Nl):
             d = P[j + 1] - P[j]
-            if float(np.hypot(d[0], d[1])) > l_max:
+            lj = float(np.hypot(d[0], d[1]))
+            if lj > l_max:
+                left = 0.5 * Nl[j] - _slope(P, Nl, j) * lj * lj / 8.0 if LINEAR_SPLIT \
+                    else 0.5 * Nl[j]
                 P.insert(j + 1, P[j] + 0.5 * d)
-                half = 0.5 * Nl[j]
-                Nl[j:j + 1] = [half, Nl[j] - half]
+                Nl[j:j + 1] = [left, Nl[j] - left]
                 n_split += 1
             else:
                 j += 1

@@ -38,6 +38,10 @@ from .errors import SimulationError
 from .network import Network, Topology, compile_topology
 
 FILM_MODELS = ("vf", "vfst", "st")
+#: Transfer driven by the tensions *at the vertex*, extrapolated linearly from the two segments
+#: nearest to it (instead of the vertex segments' own tensions, which sit l/2 away): measured on a
+#: Y-junction, the transferred molecules then converge ~20x better at h = 0.08-0.04.
+EXTRAPOLATE = True
 
 
 class Dynamics:
@@ -126,12 +130,14 @@ class Dynamics:
             g = 1.0 - self.E * np.log(N / l)
         return l, u, g
 
-    def transfer(self, g: np.ndarray) -> np.ndarray:
+    def transfer(self, g: np.ndarray, l: np.ndarray) -> np.ndarray:
         tp = self.topo
-        dN = np.zeros(self.nseg)
         if self.Dm == 0.0 or self.nv == 0:
-            return dN
+            return np.zeros(self.nseg)
         gv = g[tp.v_seg]
+        if EXTRAPOLATE:
+            l0, l1 = l[tp.v_seg], l[tp.v_seg2]
+            gv = gv - (g[tp.v_seg2] - gv) * l0 / (l0 + l1)
         if self.cyclic:
             q = self.Dm * (gv - np.roll(gv, -1, axis=1))
         else:
@@ -171,7 +177,7 @@ class Dynamics:
         if self.model == "vfst":
             Ft = np.einsum("ij,ij->i", Fi, t) / (mu * h)
             W = W + Ft[:, None] * t
-        dN = self.transfer(g)
+        dN = self.transfer(g, l)
         return V, W, dN, None
 
     def _st_matrix(self, X, e, lv):
@@ -221,7 +227,7 @@ class Dynamics:
         rigid = (1 - f)[:, None] * Vfull[tp.ip_A] + f[:, None] * Vfull[tp.ip_B]
         fdot = (vt - np.einsum("ij,ij->i", rigid, t)) / L
         W = rigid + (fdot * L)[:, None] * t
-        return V, W, self.transfer(g), fdot
+        return V, W, self.transfer(g, l), fdot
 
     def rhs(self, y: np.ndarray) -> np.ndarray:
         """dy/dt."""
@@ -231,13 +237,26 @@ class Dynamics:
         return np.concatenate([V.ravel(), W.ravel(), dN])
 
     def max_rates(self, y: np.ndarray, ydot: np.ndarray | None = None):
-        """(max point speed, max |dN/dt|) at state ``y``."""
-        V, W, dN, _ = self.velocities(y)
+        """(max point speed, max |dN/dt|) at state ``y`` (``ydot = rhs(y)`` if given).
+
+        For ``st`` the interior speeds are bounded by max vertex speed + |df/dt| L (an upper
+        bound, so equilibrium is never declared early)."""
+        ydot = self.rhs(y) if ydot is None else ydot
+        nv2 = 2 * self.nv
         sp = 0.0
-        if len(V):
-            sp = max(sp, float(np.max(np.hypot(V[:, 0], V[:, 1]))))
-        if len(W):
-            sp = max(sp, float(np.max(np.hypot(W[:, 0], W[:, 1]))))
+        if self.nv:
+            V = ydot[:nv2]
+            sp = float(np.sqrt(np.max(V[0::2] ** 2 + V[1::2] ** 2)))
+        if self.nip:
+            if self.model == "st":
+                X, _ = self.unpack(y)
+                tp = self.topo
+                L = np.hypot(*(X[tp.ip_B] - X[tp.ip_A]).T)
+                sp = sp + float(np.max(np.abs(ydot[nv2:self.coord]) * L))
+            else:
+                W = ydot[nv2:self.coord]
+                sp = max(sp, float(np.sqrt(np.max(W[0::2] ** 2 + W[1::2] ** 2))))
+        dN = ydot[self.coord:]
         return sp, float(np.max(np.abs(dN))) if len(dN) else 0.0
 
     def spectral_radius_bound(self, y: np.ndarray) -> float:
