@@ -528,6 +528,7 @@ def _run_dask(todo: list[_Task], client: Any, store: Callable[..., None],
                           "pip install 'foamt1[dask]'") from exc
     own = isinstance(client, str)
     cl = Client(client) if own else client
+    futures: list = []
     try:
         futures = cl.map(_run_task, todo, pure=False)
         by_future = dict(zip(futures, todo, strict=True))
@@ -541,6 +542,9 @@ def _run_dask(todo: list[_Task], client: Any, store: Callable[..., None],
                                      error=f"{type(value).__name__}: {value}",
                                      compute_s=math.nan), False)
                 bar.update()
+    except BaseException:  # interrupted: free the cluster; finished points are cached
+        cl.cancel(futures)
+        raise
     finally:
         if own:
             cl.close()
