@@ -263,3 +263,15 @@ def test_cli_sweep_bad_input_exit_2(tmp_path, capsys):
     assert main(["sweep", "--model", "ds", "-o", str(out)]) == 2
     assert "no parameter grid" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_imports_stay_light():
+    import subprocess
+    import sys
+
+    code = ("import sys, pipeline.sweep, pipeline.sweepcache, pipeline.figures, "
+            "pipeline.commands.sweep, pipeline.commands.figures\n"
+            "heavy = {'matplotlib', 'dask', 'distributed', 'pandas', 'cv2', 'lmfit', 'tqdm'}\n"
+            "bad = heavy & {m.split('.')[0] for m in sys.modules}\n"
+            "assert not bad, bad\n")
+    subprocess.run([sys.executable, "-c", code], check=True)
