@@ -1,0 +1,502 @@
+r"""Calibration: pins in the image, pixel scale, and the device's own frame.
+
+The device frame (metres): origin at the midpoint of the two fixed pins, x axis towards the
+midpoint of the sliding pair, y axis towards the fixed "top" pin. d1 (default 0.04 m) is the
+fixed-pin spacing and sets the scale; d2 is measured (distance between the pair midpoints).
+
+Two maps from image pixels to the device frame:
+
+* ``"similarity"``: rotation + uniform scale (camera square to the plates, any roll angle);
+* ``"homography"``: a projective map sending the four pins to the rectangle
+  ``(0, ±d1/2), (d2, ±d1/2)``. d2 is then not readable from the pixel distances; it is
+  recovered from the rectangle's image with the standard single-view metrology for a plane
+  rectangle (square pixels, principal point at the image centre; Zhang & He 2007): the
+  orthogonality of the rectangle's sides gives the focal length, which gives the aspect ratio.
+  Mild perspective makes that estimate tend smoothly to the affine one.
+
+``"auto"`` picks the homography when the pins' quadrilateral departs from a rectangle by more
+than ``auto_tol`` (relative difference of the pair spacings, or of the diagonals), else the
+similarity. When the pins are outside the frame (tight high-speed crops) use
+:func:`calibration_from_scale`, or a calibration saved from another frame of the same set-up.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+PIN_NAMES = ("left-bottom", "left-top", "right-bottom", "right-top")
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Image -> device-frame map and the device's dimensions.
+
+    Attributes
+    ----------
+    H : (3, 3) ndarray
+        Homography from image px (x right, y down, pixel centres at integers) to device metres.
+    px_per_m : float
+        Pixel scale (px/m): fixed-pin spacing in px over ``d1_m`` (or as given).
+    d1_m : float
+        Fixed-pin spacing (m).
+    d2_m : float
+        Distance between the two pin pairs' midpoints (m); NaN if unknown (scale-only
+        calibration without ``d2_m``).
+    pins_px : (4, 2) ndarray
+        Pins in image px in the order :data:`PIN_NAMES` (fixed pair first); NaN if not seen.
+    pin_radius_px : float
+        Mean pin radius (px); NaN if not seen.
+    mode : str
+        ``"similarity"``, ``"homography"`` or ``"scale"``.
+    image_shape : tuple of int
+        (height, width) of the calibrated frames (px).
+    source : str
+        Where the calibration came from.
+    """
+
+    H: np.ndarray
+    px_per_m: float
+    d1_m: float
+    d2_m: float
+    pins_px: np.ndarray = field(default_factory=lambda: np.full((4, 2), np.nan))
+    pin_radius_px: float = math.nan
+    mode: str = "similarity"
+    image_shape: tuple = (0, 0)
+    source: str = ""
+
+    def __post_init__(self):
+        H = np.array(self.H, dtype=float)
+        if H.shape != (3, 3) or not np.all(np.isfinite(H)):
+            raise ValueError("H must be a finite 3x3 matrix")
+        H.setflags(write=False)
+        object.__setattr__(self, "H", H)
+        P = np.array(self.pins_px, dtype=float).reshape(4, 2)
+        P.setflags(write=False)
+        object.__setattr__(self, "pins_px", P)
+        if not (self.px_per_m > 0 and math.isfinite(self.px_per_m)):
+            raise ValueError(f"px_per_m must be > 0, got {self.px_per_m!r}")
+        if not (self.d1_m > 0 and math.isfinite(self.d1_m)):
+            raise ValueError(f"d1_m must be > 0, got {self.d1_m!r}")
+
+    @property
+    def w(self) -> float:
+        """d2/d1 (dimensionless; NaN if d2 is unknown)."""
+        return self.d2_m / self.d1_m
+
+    @property
+    def has_pins(self) -> bool:
+        return bool(np.all(np.isfinite(self.pins_px)))
+
+    @property
+    def H_inv(self) -> np.ndarray:
+        return np.linalg.inv(self.H)
+
+    def to_device(self, pts_px) -> np.ndarray:
+        """Image px (n, 2) -> device metres (n, 2)."""
+        return _apply(self.H, pts_px)
+
+    def to_image(self, pts_m) -> np.ndarray:
+        """Device metres (n, 2) -> image px (n, 2)."""
+        return _apply(self.H_inv, pts_m)
+
+    def local_px_per_m(self, pt_px) -> float:
+        """Scale (px/m) of the map at an image point (differs from ``px_per_m`` under
+        perspective)."""
+        p = np.asarray(pt_px, float).reshape(1, 2)
+        e = 0.5
+        a = self.to_device(np.vstack([p + [-e, 0], p + [e, 0], p + [0, -e], p + [0, e]]))
+        J = np.array([(a[1] - a[0]) / (2 * e), (a[3] - a[2]) / (2 * e)])
+        return float(1.0 / math.sqrt(abs(np.linalg.det(J))))
+
+    def pins_m(self) -> np.ndarray:
+        """Pins in device metres (NaN if not seen)."""
+        if not self.has_pins:
+            return np.full((4, 2), np.nan)
+        return self.to_device(self.pins_px)
+
+    def to_dict(self) -> dict:
+        return {"format": "foamt1-calibration", "H_px_to_m": self.H.tolist(),
+                "px_per_m": self.px_per_m, "d1_m": self.d1_m,
+                "d2_m": None if not math.isfinite(self.d2_m) else self.d2_m,
+                "w": None if not math.isfinite(self.w) else self.w,
+                "pins_px": None if not self.has_pins else self.pins_px.tolist(),
+                "pins_m": None if not self.has_pins else self.pins_m().tolist(),
+                "pin_names": list(PIN_NAMES),
+                "pin_radius_px": None if not math.isfinite(self.pin_radius_px)
+                else self.pin_radius_px,
+                "mode": self.mode, "image_shape": list(self.image_shape), "source": self.source}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Calibration:
+        pins = d.get("pins_px")
+        return cls(H=np.array(d["H_px_to_m"], float), px_per_m=float(d["px_per_m"]),
+                   d1_m=float(d["d1_m"]),
+                   d2_m=math.nan if d.get("d2_m") is None else float(d["d2_m"]),
+                   pins_px=np.full((4, 2), np.nan) if pins is None else np.array(pins, float),
+                   pin_radius_px=math.nan if d.get("pin_radius_px") is None
+                   else float(d["pin_radius_px"]),
+                   mode=str(d.get("mode", "similarity")),
+                   image_shape=tuple(d.get("image_shape") or (0, 0)),
+                   source=str(d.get("source", "")))
+
+    def save(self, path) -> Path:
+        """Write the calibration JSON atomically."""
+        from .atomic import write_text_atomic
+
+        write_text_atomic(path, json.dumps(self.to_dict(), indent=2))
+        return Path(path)
+
+
+def load_calibration(path) -> Calibration:
+    """Read a calibration JSON written by :meth:`Calibration.save` (or the ``calibration``
+    block of an l1 sidecar)."""
+    p = Path(path)
+    if not p.exists():
+        raise InputError("calibration file not found", where=str(p))
+    try:
+        d = json.loads(p.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"calibration is not valid JSON ({exc})", where=str(p)) from None
+    if d.get("format") == "foamt1-l1" and "calibration" in d:
+        d = d["calibration"]
+    if d.get("format") != "foamt1-calibration":
+        raise InputError("not a foamt1 calibration file", where=str(p),
+                         fix="write one with `foamt1 extract ... --save-calibration FILE`")
+    try:
+        return Calibration.from_dict(d)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"calibration file is incomplete ({exc})", where=str(p)) from None
+
+
+def _apply(H: np.ndarray, pts) -> np.ndarray:
+    pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+    q = pts @ H[:, :2].T + H[:, 2]
+    return q[:, :2] / q[:, 2:3]
+
+
+# --------------------------------------------------------------------------- construction
+def order_pins(pts_px, fixed_side: str = "left") -> np.ndarray:
+    """Order four pin centres as :data:`PIN_NAMES`.
+
+    The two pairs are the quadrilateral's two shorter opposite sides (the device is wider than
+    high, d2 > d1, in the T1 regime w ~ sqrt(3)); the fixed pair is the one on ``fixed_side``
+    of the image (``"left"``, ``"right"``, ``"top"`` or ``"bottom"``). Within a pair, "top" is
+    the pin on the left of the fixed -> sliding direction as seen in the image.
+    """
+    P = np.asarray(pts_px, float).reshape(4, 2)
+    # cyclic order around the centroid
+    c = P.mean(axis=0)
+    ang = np.arctan2(P[:, 1] - c[1], P[:, 0] - c[0])
+    Q = P[np.argsort(ang)]
+    sides = [np.linalg.norm(Q[(i + 1) % 4] - Q[i]) for i in range(4)]
+    # short sides: (0,1)&(2,3) or (1,2)&(3,0)
+    if sides[0] + sides[2] <= sides[1] + sides[3]:
+        pairs = [(Q[0], Q[1]), (Q[2], Q[3])]
+    else:
+        pairs = [(Q[1], Q[2]), (Q[3], Q[0])]
+    mids = [0.5 * (a + b) for a, b in pairs]
+    key = {"left": lambda m: m[0], "right": lambda m: -m[0], "top": lambda m: m[1],
+           "bottom": lambda m: -m[1]}
+    if fixed_side not in key:
+        raise ValueError(f"fixed_side must be one of {sorted(key)}, got {fixed_side!r}")
+    i_fixed = int(np.argmin([key[fixed_side](m) for m in mids]))
+    fixed, sliding = pairs[i_fixed], pairs[1 - i_fixed]
+    ex = mids[1 - i_fixed] - mids[i_fixed]
+    ex = ex / np.linalg.norm(ex)
+    up = np.array([ex[1], -ex[0]])  # image y is down: this is "up" seen in the image
+
+    def bt(pair):
+        a, b = pair
+        return (a, b) if np.dot(a - b, up) < 0 else (b, a)
+
+    fb, ft = bt(fixed)
+    sb, st = bt(sliding)
+    return np.array([fb, ft, sb, st])
+
+
+def homography_4pt(src, dst) -> np.ndarray:
+    """Exact homography (float64) mapping four points ``src`` (4, 2) onto ``dst`` (4, 2)."""
+    src = np.asarray(src, float).reshape(4, 2)
+    dst = np.asarray(dst, float).reshape(4, 2)
+    A, b = [], []
+    for (x, y), (u, v) in zip(src, dst, strict=True):
+        A.append([x, y, 1, 0, 0, 0, -u * x, -u * y])
+        b.append(u)
+        A.append([0, 0, 0, x, y, 1, -v * x, -v * y])
+        b.append(v)
+    h = np.linalg.solve(np.array(A), np.array(b))
+    return np.append(h, 1.0).reshape(3, 3)
+
+
+def _similarity_H(pins: np.ndarray, d1_m: float) -> tuple[np.ndarray, float, float]:
+    o = 0.5 * (pins[0] + pins[1])
+    m = 0.5 * (pins[2] + pins[3])
+    ex = (m - o) / np.linalg.norm(m - o)
+    up = np.array([ex[1], -ex[0]])
+    s = float(np.linalg.norm(pins[1] - pins[0])) / d1_m  # px per m
+    A = np.vstack([ex, up]) / s
+    H = np.eye(3)
+    H[:2, :2] = A
+    H[:2, 2] = -A @ o
+    d2 = float(np.linalg.norm(m - o)) / s
+    return H, s, d2
+
+
+def _rectangle_aspect(pins: np.ndarray, image_shape) -> float:
+    """Width/height of the plane rectangle imaged as ``pins`` (order :data:`PIN_NAMES`):
+    single-view metrology with square pixels and the principal point at the image centre."""
+    h, w = image_shape
+    c = np.array([(w - 1) / 2, (h - 1) / 2])
+    unit = np.array([[0, 0], [0, 1], [1, 0], [1, 1]], float)  # (X to sliding, Y to top)
+    G = homography_4pt(unit, pins - c)
+    g1, g2 = G[:, 0], G[:, 1]
+    den = g1[2] * g2[2]
+    num = -(g1[0] * g2[0] + g1[1] * g2[1])
+    f2 = num / den if abs(den) > 1e-15 else math.inf
+    if not (f2 > 0) or f2 > (1e3 * max(h, w)) ** 2:
+        f2 = math.inf  # affine limit: perspective too weak to resolve the focal length
+    inv = 0.0 if math.isinf(f2) else 1.0 / f2
+    n1 = (g1[0] ** 2 + g1[1] ** 2) * inv + g1[2] ** 2 if inv else g1[0] ** 2 + g1[1] ** 2
+    n2 = (g2[0] ** 2 + g2[1] ** 2) * inv + g2[2] ** 2 if inv else g2[0] ** 2 + g2[1] ** 2
+    return float(math.sqrt(n1 / n2))
+
+
+def calibration_from_pins(pins_px, d1_m: float = 0.04, *, mode: str = "auto",
+                          image_shape=(0, 0), pin_radius_px: float = math.nan,
+                          auto_tol: float = 0.005, source: str = "") -> Calibration:
+    """Calibration from the four pin centres (px, order :data:`PIN_NAMES`).
+
+    Parameters
+    ----------
+    pins_px : (4, 2) array
+        Pin centres in image px.
+    d1_m : float
+        Fixed-pin spacing (m), default 0.04.
+    mode : {"auto", "similarity", "homography"}
+        See the module docstring.
+    image_shape : (height, width)
+        Needed for ``"homography"`` (principal point at the centre).
+    auto_tol : float
+        Relative tolerance on the rectangle shape for ``"auto"``.
+    """
+    pins = np.asarray(pins_px, float).reshape(4, 2)
+    if not np.all(np.isfinite(pins)):
+        raise ValueError("pins_px must be finite")
+    d1_m = float(d1_m)
+    if not (d1_m > 0 and math.isfinite(d1_m)):
+        raise InputError(f"d1 must be a positive length in metres, got {d1_m!r}",
+                         where="--d1", fix="e.g. --d1 0.04 for 4 cm")
+    if mode not in ("auto", "similarity", "homography"):
+        raise ValueError(f"mode must be auto, similarity or homography, got {mode!r}")
+    if mode == "auto":
+        s_fixed = np.linalg.norm(pins[1] - pins[0])
+        s_slide = np.linalg.norm(pins[3] - pins[2])
+        diag1 = np.linalg.norm(pins[3] - pins[0])
+        diag2 = np.linalg.norm(pins[2] - pins[1])
+        dev = max(abs(s_fixed - s_slide) / s_fixed, abs(diag1 - diag2) / diag1)
+        mode = "homography" if dev > auto_tol and image_shape[0] > 0 else "similarity"
+    H, s, d2 = _similarity_H(pins, d1_m)
+    if mode == "homography":
+        if not image_shape[0]:
+            raise ValueError("homography mode needs image_shape")
+        d2 = _rectangle_aspect(pins, image_shape) * d1_m
+        dev_pins = np.array([[0, -d1_m / 2], [0, d1_m / 2], [d2, -d1_m / 2], [d2, d1_m / 2]],
+                            np.float64)
+        H = homography_4pt(pins, dev_pins)
+    return Calibration(H=H, px_per_m=s, d1_m=d1_m, d2_m=float(d2), pins_px=pins,
+                       pin_radius_px=float(pin_radius_px), mode=mode,
+                       image_shape=tuple(int(v) for v in image_shape), source=source)
+
+
+def calibration_from_scale(px_per_m: float, d1_m: float = 0.04, *, d2_m: float | None = None,
+                           rotation_deg: float = 0.0, origin_px=(0.0, 0.0),
+                           image_shape=(0, 0), source: str = "--scale") -> Calibration:
+    """Calibration from a known pixel scale (pins outside the frame).
+
+    Parameters
+    ----------
+    px_per_m : float
+        Pixels per metre.
+    d1_m : float
+        Fixed-pin spacing (m).
+    d2_m : float, optional
+        Pair spacing (m) if known (the fit needs w = d2/d1); NaN otherwise.
+    rotation_deg : float
+        Angle of the device x axis (fixed -> sliding) from the image x axis, counter-clockwise
+        as seen in the image.
+    origin_px : (x, y)
+        Image position of the device origin (only shifts the ``*_m`` coordinates).
+    """
+    s = float(px_per_m)
+    if not (s > 0 and math.isfinite(s)):
+        raise InputError(f"scale must be > 0 px per m, got {px_per_m!r}", where="--scale")
+    th = math.radians(rotation_deg)
+    ex = np.array([math.cos(th), -math.sin(th)])
+    up = np.array([ex[1], -ex[0]])
+    A = np.vstack([ex, up]) / s
+    H = np.eye(3)
+    H[:2, :2] = A
+    H[:2, 2] = -A @ np.asarray(origin_px, float)
+    return Calibration(H=H, px_per_m=s, d1_m=float(d1_m),
+                       d2_m=math.nan if d2_m is None else float(d2_m), mode="scale",
+                       image_shape=tuple(int(v) for v in image_shape), source=source)
+
+
+# --------------------------------------------------------------------------- pin detection
+def _as_u8(frame: np.ndarray) -> np.ndarray:
+    if frame.dtype == np.uint8:
+        return frame
+    f = frame.astype(np.float32)
+    lo, hi = np.percentile(f, [0.5, 99.5])
+    return np.clip((f - lo) / max(hi - lo, 1e-9) * 255, 0, 255).astype(np.uint8)
+
+
+def _rect_score(P: np.ndarray) -> float:
+    """0 for a parallelogram (diagonals bisect each other and are equal); grows with the
+    departure, relative to the size."""
+    best = math.inf
+    for (a, b), (c, d) in (((0, 1), (2, 3)), ((0, 2), (1, 3)), ((0, 3), (1, 2))):
+        m1, m2 = 0.5 * (P[a] + P[b]), 0.5 * (P[c] + P[d])
+        L1, L2 = np.linalg.norm(P[b] - P[a]), np.linalg.norm(P[d] - P[c])
+        L = 0.5 * (L1 + L2)
+        if L <= 0:
+            continue
+        best = min(best, (np.linalg.norm(m1 - m2) + abs(L1 - L2)) / L)
+    return best
+
+
+def refine_pin(frame: np.ndarray, centre, radius: float) -> tuple[np.ndarray, float]:
+    """Sub-pixel pin centre and radius from the grey-level area of the disc.
+
+    The disc contrast is normalised (inside level -> 1, surrounding ring -> 0), thin films
+    attached to the pin are removed by a grey-level opening with a disc smaller than the pin,
+    and the centre is the first moment of what remains.
+    """
+    import cv2
+
+    h, w = frame.shape[:2]
+    cx, cy = float(centre[0]), float(centre[1])
+    R = int(math.ceil(2.2 * radius + 3))
+    x0, x1 = max(int(cx) - R, 0), min(int(cx) + R + 1, w)
+    y0, y1 = max(int(cy) - R, 0), min(int(cy) + R + 1, h)
+    roi = frame[y0:y1, x0:x1].astype(np.float32)
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    d = np.hypot(xx - cx, yy - cy)
+    inside = d < 0.5 * radius
+    ring = (d > 1.5 * radius + 2) & (d < 2.1 * radius + 3)
+    if inside.sum() < 3 or ring.sum() < 8:
+        return np.array([cx, cy]), float(radius)
+    lv, bv = float(np.median(roi[inside])), float(np.median(roi[ring]))
+    if abs(lv - bv) < 1e-6:
+        return np.array([cx, cy]), float(radius)
+    cov = np.clip((roi - bv) / (lv - bv), 0.0, 1.0)
+    k = max(3, int(round(1.0 * radius)) | 1)
+    ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    cov = cv2.morphologyEx(cov, cv2.MORPH_OPEN, ker)
+    cov[d > 1.5 * radius + 2] = 0.0
+    m = float(cov.sum())
+    if m <= 1:
+        return np.array([cx, cy]), float(radius)
+    c = np.array([(cov * xx).sum() / m, (cov * yy).sum() / m])
+    return c, float(math.sqrt(m / math.pi))
+
+
+def track_pins(frame: np.ndarray, pins_px, radius_px: float, *, n_iter: int = 2) -> np.ndarray:
+    """Follow known pins to their place in ``frame`` (moving sliding pins).
+
+    Each pin is re-centred with :func:`refine_pin` from its previous position (``n_iter``
+    times); a pin that moved by less than about its radius is found.
+    """
+    P = np.array(pins_px, float).reshape(4, 2)
+    for k in range(4):
+        c = P[k]
+        for _ in range(n_iter):
+            c, _ = refine_pin(frame, c, radius_px)
+        P[k] = c
+    return P
+
+
+def detect_pins(frame: np.ndarray, *, r_min: float | None = None, r_max: float | None = None,
+                fixed_side: str = "left", max_candidates: int = 14,
+                where: str = "frame 0") -> tuple[np.ndarray, float]:
+    """Find the four pins (discs) in a frame.
+
+    Parameters
+    ----------
+    frame : 2-D array
+        Grey frame.
+    r_min, r_max : float, optional
+        Pin radius range (px); default 0.5 % .. 10 % of the image's larger / smaller side.
+    fixed_side : str
+        Which pair is fixed (see :func:`order_pins`).
+
+    Returns
+    -------
+    pins_px : (4, 2) ndarray
+        Centres in the order :data:`PIN_NAMES` (sub-pixel).
+    radius_px : float
+        Mean radius.
+
+    Raises
+    ------
+    InputError
+        Fewer than four disc-like pins in a rectangle-like arrangement.
+    """
+    import cv2
+
+    g = _as_u8(np.asarray(frame))
+    h, w = g.shape[:2]
+    r_min = float(r_min) if r_min else max(3.0, 0.005 * max(h, w))
+    r_max = float(r_max) if r_max else 0.1 * min(h, w)
+    blur = cv2.GaussianBlur(g, (0, 0), 1.2)
+    found = []
+    trials = ((cv2.HOUGH_GRADIENT_ALT, 1.5, 250, 0.8), (cv2.HOUGH_GRADIENT_ALT, 1.5, 150, 0.6),
+              (cv2.HOUGH_GRADIENT, 1.0, 120, 18), (cv2.HOUGH_GRADIENT, 1.0, 80, 12))
+    for method, dp, p1, p2 in trials:
+        c = cv2.HoughCircles(blur, method, dp=dp, minDist=max(2 * r_min, 8), param1=p1,
+                             param2=p2, minRadius=int(r_min), maxRadius=int(math.ceil(r_max)))
+        if c is not None and len(c[0]) >= 4:
+            found = c[0][:max_candidates]
+            break
+        if c is not None and len(c[0]) > len(found):
+            found = c[0][:max_candidates]
+    if len(found) < 4:
+        raise InputError(f"only {len(found)} pin(s) found, need 4", where=where,
+                         fix="if the pins are outside the frame give --scale PX_PER_M (and --d2), "
+                         "or --calibration FILE from another frame of the same set-up")
+    best, best_s = None, math.inf
+    C = np.asarray(found, float)
+    for idx in itertools.combinations(range(len(C)), 4):
+        P = C[list(idx), :2]
+        r = C[list(idx), 2]
+        s = _rect_score(P) + 0.5 * float(np.std(r) / np.mean(r))
+        size = np.linalg.norm(P.max(axis=0) - P.min(axis=0))
+        if size < 6 * np.mean(r):
+            continue
+        if s < best_s:
+            best, best_s = idx, s
+    if best is None or best_s > 0.25:
+        raise InputError("no four circles form the pins' rectangle", where=where,
+                         fix="give --scale PX_PER_M or --calibration FILE")
+    P = C[list(best), :2]
+    r = C[list(best), 2]
+    refined = [refine_pin(np.asarray(frame), P[i], r[i]) for i in range(4)]
+    P = np.array([c for c, _ in refined])
+    radius = float(np.mean([rr for _, rr in refined]))
+    return order_pins(P, fixed_side=fixed_side), radius
+
+
+def calibrate_frame(frame: np.ndarray, d1_m: float = 0.04, *, mode: str = "auto",
+                    fixed_side: str = "left", where: str = "frame 0") -> Calibration:
+    """:func:`detect_pins` then :func:`calibration_from_pins`."""
+    pins, r = detect_pins(frame, fixed_side=fixed_side, where=where)
+    return calibration_from_pins(pins, d1_m, mode=mode, image_shape=frame.shape[:2],
+                                 pin_radius_px=r, source=f"pins detected in {where}")

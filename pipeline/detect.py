@@ -1,0 +1,905 @@
+r"""Per-frame detection of the film network: a pure function of one frame (no I/O).
+
+Method
+------
+1. **Ridge image.** Films are thin lines: a grey-level black-hat (dark films) or top-hat
+   (bright films) with a square kernel a few film widths wide removes the uneven background
+   and the pins, leaving the films; pixels above a noise threshold keep the excess as weight.
+   Polarity, film width, noise and threshold are estimated from the footage
+   (:func:`estimate_appearance`), never assumed.
+2. **Film pieces near the vertices.** Each lateral film is modelled, in a frame anchored at
+   its vertex and tangent to it, as :math:`b(a) = c_0 + c_1 a + c_2 a^2` over
+   :math:`a\in[a_{min}, a_{max}]` (``a`` along the film, ``b`` across). The core of the
+   junction (``a < a_min``, a few film widths, where the films merge and real Plateau borders
+   swell) is excluded. Film pixels are binned along ``a``; each bin gives a sub-pixel centre
+   (weighted centroid across the film, unbiased for any symmetric profile); a weighted least
+   squares fit of the bin centres gives the curve and its covariance.
+3. **Vertices.** A three-fold vertex is the point where its films' curves meet: a weighted
+   Gauss-Newton solve of :math:`b_k(x) - \mathrm{poly}_k(a_k(x)) = 0` over its two lateral
+   films and, when long enough to fit, the central film (new film l1 after the T1, old film
+   before). The covariance of the curves gives each vertex's covariance and ``l1_err_px``.
+   Curved films are handled by the quadratic term (no straight-film assumption).
+4. **Topology.** The four lateral curves alone decide it: pairing them left (LB+LT) and right
+   (RB+RT) gives a signed new-film length ``signed_l1_px`` along the device axis, positive
+   after the T1 and negative before it (the old film), crossing 0 at the four-fold vertex.
+5. **Tracking.** With the previous frame's result (``prior``) the search is a small band
+   around each predicted film piece; without one (first frame, after a loss) each lateral
+   film is traced from its pin (or from where it enters the image) to the junction.
+
+Image coordinates: x right, y down, pixel centres at integers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+LATERAL = ("left-bottom", "left-top", "right-bottom", "right-top")
+#: vertex index of each lateral film: after the T1 (0 = left, 1 = right) and before (0 =
+#: bottom, 1 = top)
+_POST_V = (0, 0, 1, 1)
+_PRE_V = (0, 1, 0, 1)
+
+#: Flags that make a row not ``ok``.
+BAD_FLAGS = frozenset({"no_films", "no_vertex", "pre_t1", "lost", "out_of_frame", "blur",
+                       "low_contrast", "pins_moved", "unreadable"})
+
+
+# --------------------------------------------------------------------------- data types
+@dataclass(frozen=True)
+class Appearance:
+    """How films look in this footage (estimated once per video).
+
+    Attributes
+    ----------
+    dark_films : bool
+        True: films darker than the background (backlit); False: brighter (reflected light).
+    width_px : float
+        Box-equivalent film width (px), sqrt(12) x the RMS width of the ridge profile.
+    kernel : int
+        Odd side (px) of the black-/top-hat kernel.
+    threshold : float
+        Ridge threshold (grey levels).
+    noise : float
+        Robust noise sigma of the ridge image (grey levels).
+    amplitude : float
+        Typical ridge peak on a film (grey levels).
+    pre_sigma : float
+        Gaussian pre-smoothing (px) applied before the hat transform (0 = none).
+    base : float
+        Background level of the ridge image (grey levels; its median).
+    """
+
+    dark_films: bool
+    width_px: float
+    kernel: int
+    threshold: float
+    noise: float
+    amplitude: float
+    pre_sigma: float = 0.0
+    base: float = 0.0
+
+    @property
+    def a_min(self) -> float:
+        """Junction core excluded from the fits (px)."""
+        return max(3.0 * self.width_px + 2.0, 5.0)
+
+
+@dataclass(frozen=True)
+class BranchFit:
+    """A film piece fitted near a vertex: :math:`b(a) = c_0 + c_1 a + c_2 a^2` in the frame
+    (origin, t, n = t turned +90 degrees), lengths in px.
+
+    Attributes
+    ----------
+    origin, t : (2,) arrays
+        Frame origin (px) and unit tangent.
+    coef : (3,) array
+        Polynomial coefficients (c2 = 0 for a straight fit).
+    cov : (3, 3) array
+        Their covariance (px^2 ...).
+    a_lo, a_hi : float
+        Fitted range along the film (px).
+    n_bins : int
+        Number of 1-px bins used.
+    width_px : float
+        Apparent film width in this frame (box-equivalent, px).
+    amplitude : float
+        Mean ridge peak along the piece (grey levels).
+    rms_px : float
+        RMS scatter of the bin centres about the curve (px).
+    """
+
+    origin: np.ndarray
+    t: np.ndarray
+    coef: np.ndarray
+    cov: np.ndarray
+    a_lo: float
+    a_hi: float
+    n_bins: int
+    width_px: float
+    amplitude: float
+    rms_px: float
+
+    @property
+    def n(self) -> np.ndarray:
+        return np.array([-self.t[1], self.t[0]])
+
+    def local(self, x: np.ndarray) -> tuple[float, float]:
+        d = np.asarray(x, float) - self.origin
+        return float(d @ self.t), float(d @ self.n)
+
+    def b_at(self, a):
+        c = self.coef
+        return c[0] + c[1] * a + c[2] * a * a
+
+    def slope_at(self, a):
+        return self.coef[1] + 2.0 * self.coef[2] * a
+
+    def var_at(self, a: float) -> float:
+        v = np.array([1.0, a, a * a])
+        return float(v @ self.cov @ v)
+
+    def points(self, a) -> np.ndarray:
+        a = np.asarray(a, float)
+        return (self.origin[None, :] + a[:, None] * self.t[None, :]
+                + self.b_at(a)[:, None] * self.n[None, :])
+
+    def tangent_at(self, a: float) -> np.ndarray:
+        d = self.t + self.slope_at(a) * self.n
+        return d / np.linalg.norm(d)
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Everything found in one frame.
+
+    Attributes
+    ----------
+    phase : {"post", "pre", "none"}
+        After the T1 (new film present), before it, or nothing found.
+    vertices : (2, 2) array
+        Post: [left, right] three-fold vertices; pre: [bottom, top] (px). NaN if not found.
+    vertex_cov : (2, 2, 2) array
+        Covariance of each vertex (px^2).
+    l1_px, l1_arc_px, l1_err_px : float
+        New film: vertex distance, arc length and 1-sigma error of ``l1_px`` (NaN before
+        the T1).
+    l_old_px : float
+        Old central film length before the T1 (NaN after).
+    signed_l1_px : float
+        Signed new-film length from the four lateral films (see module docstring).
+    centreline : (n, 2) array
+        Central film (new or old) from vertex to vertex (px).
+    branches : tuple
+        BranchFit or None for the four lateral films (:data:`LATERAL`) and the central film.
+    flags : tuple of str
+        Quality flags (:data:`BAD_FLAGS` make the row not ok; ``short_l1`` and
+        ``traced`` are informative).
+    """
+
+    phase: str
+    vertices: np.ndarray = field(default_factory=lambda: np.full((2, 2), np.nan))
+    vertex_cov: np.ndarray = field(default_factory=lambda: np.full((2, 2, 2), np.nan))
+    l1_px: float = math.nan
+    l1_arc_px: float = math.nan
+    l1_err_px: float = math.nan
+    l_old_px: float = math.nan
+    signed_l1_px: float = math.nan
+    centreline: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    branches: tuple = (None, None, None, None, None)
+    flags: tuple = ()
+
+    @property
+    def ok(self) -> bool:
+        return self.phase == "post" and not (set(self.flags) & BAD_FLAGS)
+
+    @property
+    def found(self) -> bool:
+        return self.phase in ("post", "pre") and bool(np.all(np.isfinite(self.vertices)))
+
+
+# --------------------------------------------------------------------------- ridge image
+def _hat(img: np.ndarray, app_dark: bool, kernel: int, pre_sigma: float) -> np.ndarray:
+    import cv2
+
+    f = img.astype(np.float32, copy=False)
+    if pre_sigma > 0:
+        f = cv2.GaussianBlur(f, (0, 0), pre_sigma)
+    ker = cv2.getStructuringElement(cv2.MORPH_RECT, (kernel, kernel))
+    op = cv2.MORPH_BLACKHAT if app_dark else cv2.MORPH_TOPHAT
+    return cv2.morphologyEx(f, op, ker, borderType=cv2.BORDER_REPLICATE)
+
+
+def ridge_image(frame: np.ndarray, app: Appearance, roi=None) -> tuple[np.ndarray, int, int]:
+    """Ridge (film-excess) image of ``frame`` or of ``roi = (x0, y0, x1, y1)``.
+
+    Returns ``(ridge, x0, y0)`` with ridge float32 in grey levels.
+    """
+    h, w = frame.shape[:2]
+    if roi is None:
+        x0, y0, x1, y1 = 0, 0, w, h
+    else:
+        x0, y0, x1, y1 = roi
+    pad = app.kernel + int(3 * app.pre_sigma) + 1
+    X0, Y0 = max(x0 - pad, 0), max(y0 - pad, 0)
+    X1, Y1 = min(x1 + pad, w), min(y1 + pad, h)
+    r = _hat(frame[Y0:Y1, X0:X1], app.dark_films, app.kernel, app.pre_sigma)
+    return r[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0], x0, y0
+
+
+def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    h, w = img.shape
+    x = np.clip(x, 0, w - 1.001)
+    y = np.clip(y, 0, h - 1.001)
+    x0 = np.floor(x).astype(int)
+    y0 = np.floor(y).astype(int)
+    fx, fy = x - x0, y - y0
+    return (img[y0, x0] * (1 - fx) * (1 - fy) + img[y0, x0 + 1] * fx * (1 - fy)
+            + img[y0 + 1, x0] * (1 - fx) * fy + img[y0 + 1, x0 + 1] * fx * fy)
+
+
+# --------------------------------------------------------------------------- appearance
+def _profile_stats(ridge, pts, dirs, half):
+    """Transverse profiles (ridge minus local floor) at points with film directions."""
+    offs = np.linspace(-half, half, int(4 * half) + 1)
+    nrm = np.c_[-dirs[:, 1], dirs[:, 0]]
+    X = pts[:, 0:1] + offs[None, :] * nrm[:, 0:1]
+    Y = pts[:, 1:2] + offs[None, :] * nrm[:, 1:2]
+    return offs, _bilinear(ridge, X, Y)
+
+
+def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
+    """Estimate film polarity, width, noise and threshold from one frame.
+
+    Polarity: the hat transform (black or top) whose response around the pins (or over the
+    frame if no pins are known) has the sharper peaks relative to its noise. Width: RMS width
+    of traced film profiles. Noise: 1.4826 x MAD of the ridge image.
+    """
+    img = np.asarray(frame)
+    best = None
+    for dark in (True, False):
+        r = _hat(img, dark, 15, 0.0)
+        med = float(np.median(r))
+        noise = 1.4826 * float(np.median(np.abs(r - med))) + 1e-6
+        score = _polarity_score(r, calibration, med, noise)
+        if best is None or score > best[0]:
+            best = (score, dark, r, med, noise)
+    _, dark, r, med, noise = best
+    thr = med + 4.0 * noise
+    # width and amplitude from traces of the films off the pins (or the strongest ridges)
+    width, amp = _measure_width(r, calibration, thr)
+    if not math.isfinite(width):
+        width, amp = 2.0, float(np.percentile(r, 99.9))
+    # smooth first only if the films are not well above the noise
+    pre_sigma = 1.0 if (amp - med) < 8.0 * noise else 0.0
+    if pre_sigma:
+        r = _hat(img, dark, 15, pre_sigma)
+        med = float(np.median(r))
+        noise = 1.4826 * float(np.median(np.abs(r - med))) + 1e-6
+        width, amp = _measure_width(r, calibration, med + 4.0 * noise)
+        if not math.isfinite(width):
+            width, amp = 2.0, float(np.percentile(r, 99.9))
+    width = float(np.clip(width, 0.8, 40.0))
+    kernel = 2 * int(math.ceil(0.9 * width + 2.5)) + 1
+    r2 = _hat(img, dark, kernel, pre_sigma)
+    med2 = float(np.median(r2))
+    noise2 = 1.4826 * float(np.median(np.abs(r2 - med2))) + 1e-6
+    thr2 = med2 + max(4.0 * noise2, 0.15 * (amp - med2))
+    return Appearance(dark_films=dark, width_px=width, kernel=kernel, threshold=thr2,
+                      noise=noise2, amplitude=amp, pre_sigma=pre_sigma, base=med2)
+
+
+def _pin_circle(cal, k, r, n=360):
+    th = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    c = cal.pins_px[k]
+    return th, c[0] + r * np.cos(th), c[1] + r * np.sin(th)
+
+
+def _polarity_score(r, cal, med, noise):
+    if cal is not None and cal.has_pins and math.isfinite(cal.pin_radius_px):
+        s = 0.0
+        for k in range(4):
+            rad = cal.pin_radius_px + 6.0
+            _, X, Y = _pin_circle(cal, k, rad)
+            v = _bilinear(r, X, Y)
+            s += (float(v.max()) - med) / noise
+        return s
+    return (float(np.percentile(r, 99.5)) - med) / noise
+
+
+def _measure_width(r, cal, thr):
+    widths, amps = [], []
+    if cal is not None and cal.has_pins and math.isfinite(cal.pin_radius_px):
+        for k in range(4):
+            tr = _trace_from_pin(r, cal, k, thr, width_guess=3.0, max_len=40.0)
+            if tr is None or len(tr) < 4:
+                continue
+            pts = tr[1:]
+            dirs = np.diff(tr, axis=0)
+            dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+            offs, prof = _profile_stats(r, pts, dirs, 6.0)
+            prof = np.clip(prof - thr * 0.5, 0, None)
+            s = prof.sum(axis=1)
+            ok = s > 0
+            if not ok.any():
+                continue
+            cen = (prof * offs).sum(axis=1)[ok] / s[ok]
+            var = (prof * offs ** 2).sum(axis=1)[ok] / s[ok] - cen ** 2
+            widths.append(math.sqrt(12.0 * max(float(np.median(var)), 1e-6)))
+            amps.append(float(np.median(prof.max(axis=1)[ok])) + thr * 0.5)
+    if not widths:
+        return math.nan, math.nan
+    return float(np.median(widths)), float(np.median(amps))
+
+
+# --------------------------------------------------------------------------- tracing
+def _trace(r, start, d0, thr, *, step, half, max_len, stop_pts=()):
+    """Follow a ridge from ``start`` along ``d0``; returns (n, 2) points."""
+    h, w = r.shape
+    p = np.asarray(start, float)
+    d = np.asarray(d0, float) / np.linalg.norm(d0)
+    offs = np.linspace(-half, half, int(4 * half) + 1)
+    pts = [p.copy()]
+    miss = 0
+    L = 0.0
+    while L < max_len:
+        q = p + step * d
+        if not (1 <= q[0] < w - 2 and 1 <= q[1] < h - 2):
+            break
+        nrm = np.array([-d[1], d[0]])
+        v = _bilinear(r, q[0] + offs * nrm[0], q[1] + offs * nrm[1]) - thr
+        v = np.clip(v, 0, None)
+        sv = float(v.sum())
+        if sv <= 0:
+            miss += 1
+            if miss > 2:
+                break
+            p = q
+            L += step
+            continue
+        miss = 0
+        # centroid of the peak nearest the prediction (avoid jumping to a neighbour film)
+        j = int(np.argmax(v * np.exp(-0.5 * (offs / half) ** 2)))
+        lo, hi = j, j
+        while lo > 0 and v[lo - 1] > 0:
+            lo -= 1
+        while hi < len(v) - 1 and v[hi + 1] > 0:
+            hi += 1
+        vv, oo = v[lo:hi + 1], offs[lo:hi + 1]
+        c = float((vv * oo).sum() / vv.sum())
+        q = q + c * nrm
+        dn = q - p
+        dn /= np.linalg.norm(dn)
+        d = 0.5 * d + 0.5 * dn
+        d /= np.linalg.norm(d)
+        p = q
+        L += step
+        pts.append(p.copy())
+    return np.array(pts)
+
+
+def _trace_from_pin(r, cal, k, thr, *, width_guess, max_len):
+    pins = cal.pins_px
+    c = pins[k]
+    rad = cal.pin_radius_px + 2.0 * width_guess + 2.0
+    th, X, Y = _pin_circle(cal, k, rad)
+    v = _bilinear(r, X, Y)
+    centre = pins.mean(axis=0)
+    to_c = centre - c
+    to_c /= np.linalg.norm(to_c)
+    dirs = np.c_[np.cos(th), np.sin(th)]
+    inward = dirs @ to_c > math.cos(math.radians(100))
+    v = np.where(inward, v, -np.inf)
+    j = int(np.argmax(v))
+    if not (v[j] > thr):
+        return None
+    d0 = dirs[j]
+    start = c + rad * d0
+    return _trace(r, start, d0, thr, step=max(1.5, 0.8 * width_guess),
+                  half=max(2.0 * width_guess + 2.0, 4.0), max_len=max_len)
+
+
+def _border_anchors(r, thr, ex, margin):
+    """Where films enter the image (pins outside the frame): up to four (point, inward dir)."""
+    h, w = r.shape
+    m = int(margin)
+    cand = []
+    sides = [(np.c_[np.arange(m, w - m), np.full(w - 2 * m, m)], np.array([0, 1.0])),
+             (np.c_[np.arange(m, w - m), np.full(w - 2 * m, h - 1 - m)], np.array([0, -1.0])),
+             (np.c_[np.full(h - 2 * m, m), np.arange(m, h - m)], np.array([1.0, 0])),
+             (np.c_[np.full(h - 2 * m, w - 1 - m), np.arange(m, h - m)], np.array([-1.0, 0]))]
+    for pts, inward in sides:
+        v = r[pts[:, 1], pts[:, 0]] - thr
+        i = 0
+        while i < len(v):
+            if v[i] > 0:
+                j = i
+                while j + 1 < len(v) and v[j + 1] > 0:
+                    j += 1
+                seg = slice(i, j + 1)
+                wts = v[seg]
+                p = (pts[seg] * wts[:, None]).sum(axis=0) / wts.sum()
+                cand.append((float(wts.sum()), p.astype(float), inward))
+                i = j + 1
+            else:
+                i += 1
+    cand.sort(key=lambda c: -c[0])
+    cand = cand[:4]
+    if len(cand) < 4:
+        return None
+    P = np.array([c[1] for c in cand])
+    cen = P.mean(axis=0)
+    up = np.array([ex[1], -ex[0]])
+    out = [None] * 4
+    for (_, p, inward) in cand:
+        dx, dy = float((p - cen) @ ex), float((p - cen) @ up)
+        k = (0 if dy < 0 else 1) + (0 if dx < 0 else 2)
+        if out[k] is not None:
+            return None
+        out[k] = (p, inward)
+    return out
+
+
+# --------------------------------------------------------------------------- fitting
+def _fit_piece(ridge, x0, y0, origin, t, pred, a_lo, a_hi, band, app, exclude=(),
+               centred=False):
+    """Fit one film piece from transverse ridge profiles; returns BranchFit or None.
+
+    The ridge is sampled (bilinear, ``cv2.remap``) on a grid that follows the predicted curve:
+    1 px along the film, 0.5 px across it over +-``band``. In each row the film centre is the
+    weighted centroid of the ridge (minus its background level) within a window around the
+    row's peak; rows whose peak is below the threshold are dropped. All profile samples above
+    the background are used (no truncation at the threshold), so a symmetric profile gives an
+    unbiased centre. The centres are fitted with a weighted quadratic (line if short), then
+    refitted without the rows more than 3 robust sigmas off. ``centred``: the centroid window
+    is centred on the predicted curve (refinement passes) instead of on each row's peak (found
+    on profiles averaged over 5 rows along the film).
+    """
+    import cv2
+
+    if a_hi - a_lo < 3.0:
+        return None
+    n = np.array([-t[1], t[0]])
+    A = np.arange(a_lo, a_hi + 1e-9, 1.0)
+    Bo = np.arange(-band, band + 1e-9, 0.5)
+    bp = pred[0] + pred[1] * A + pred[2] * A * A
+    ox, oy = origin[0] - x0, origin[1] - y0
+    cx = ox + A * t[0] + bp * n[0]
+    cy = oy + A * t[1] + bp * n[1]
+    X = (cx[:, None] + Bo[None, :] * n[0]).astype(np.float32)
+    Y = (cy[:, None] + Bo[None, :] * n[1]).astype(np.float32)
+    v = cv2.remap(ridge, X, Y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                  borderValue=float(app.base))
+    v = v - np.float32(app.base)
+    h, w = ridge.shape
+    inside = (cx >= 0) & (cx <= w - 1) & (cy >= 0) & (cy <= h - 1)
+    cs = np.cumsum(np.vstack([np.zeros((1, v.shape[1]), v.dtype), v]), axis=0)
+    k = min(2, (len(A) - 1) // 2)
+    lo = np.clip(np.arange(len(A)) - k, 0, len(A))
+    hi = np.clip(np.arange(len(A)) + k + 1, 0, len(A))
+    vs = (cs[hi] - cs[lo]) / (hi - lo)[:, None]
+    hw = 0.5 * app.width_px + 1.5
+    rows = np.arange(len(A))
+    if centred:
+        j = np.full(len(A), int(np.argmin(np.abs(Bo))))
+        inwin = np.abs(Bo) <= hw
+        peak = np.where(inwin[None, :], vs, -np.inf).max(axis=1)
+    else:
+        j = np.argmax(vs, axis=1)
+        peak = vs[rows, j]
+    good = inside & (peak > (app.threshold - app.base))
+    for q, rr in exclude:
+        good &= (cx + x0 - q[0]) ** 2 + (cy + y0 - q[1]) ** 2 > rr * rr
+    if good.sum() < 4:
+        return None
+    # local background of each row from the samples beyond the film (5-row averages)
+    dist = np.abs(Bo[None, :] - Bo[j][:, None])
+    outer = dist > hw + 1.5
+    n_out = outer.sum(axis=1)
+    base_row = np.where(n_out > 0, (vs * outer).sum(axis=1) / np.maximum(n_out, 1), 0.0)
+    vv = np.clip(v - base_row[:, None], 0.0, None)[good]
+    Bg = Bo[None, :]
+    # per-row mean shift: the window follows the centroid, so its fixed point is the centre
+    # of the (symmetric) film profile whatever the noise inside the window
+    m = Bo[j][good].astype(float)
+    for _ in range(4):
+        om = np.clip(hw + 0.5 - np.abs(Bg - m[:, None]) * 1.0, 0.0, 1.0)
+        wts = om * vv
+        W = wts.sum(axis=1)
+        m = np.where(W > 0, (wts * Bg).sum(axis=1) / np.where(W > 0, W, 1.0), m)
+    ok = W > 0.25 * (app.threshold - app.base)
+    if ok.sum() < 4:
+        return None
+    wts, W = wts[ok], W[ok]
+    cen = (wts * Bg).sum(axis=1) / W
+    var = (wts * Bg * Bg).sum(axis=1) / W - cen * cen
+    Ag = A[good][ok]
+    Bc = bp[good][ok] + cen
+    amp = peak[good][ok]
+    span = float(Ag[-1] - Ag[0])
+    deg = 2 if (len(Ag) >= 8 and span >= 8.0) else 1
+    Xm = np.vander(Ag, deg + 1, increasing=True)
+    XtW = Xm.T * W
+    M = XtW @ Xm
+    try:
+        Minv = np.linalg.inv(M)
+    except np.linalg.LinAlgError:
+        return None
+    c = Minv @ (XtW @ Bc)
+    res = Bc - Xm @ c
+    mad = 1.4826 * float(np.median(np.abs(res)))
+    keep = np.abs(res) <= max(3.0 * mad, 0.05)
+    if keep.sum() < len(res) and keep.sum() >= deg + 3:
+        Ag, Bc, W, amp, var = Ag[keep], Bc[keep], W[keep], amp[keep], var[keep]
+        Xm = Xm[keep]
+        XtW = Xm.T * W
+        M = XtW @ Xm
+        try:
+            Minv = np.linalg.inv(M)
+        except np.linalg.LinAlgError:
+            return None
+        c = Minv @ (XtW @ Bc)
+        res = Bc - Xm @ c
+    dof = len(Ag) - (deg + 1)
+    if dof < 1:
+        return None
+    s0 = float((W * res * res).sum() / dof)
+    coef = np.zeros(3)
+    coef[:deg + 1] = c
+    C3 = np.zeros((3, 3))
+    C3[:deg + 1, :deg + 1] = s0 * Minv
+    return BranchFit(origin=np.asarray(origin, float), t=np.asarray(t, float), coef=coef,
+                     cov=C3, a_lo=float(Ag[0]), a_hi=float(Ag[-1]), n_bins=int(len(Ag)),
+                     width_px=float(math.sqrt(12.0 * max(float(var.mean()), 0.0))),
+                     amplitude=float(amp.mean()) + app.base,
+                     rms_px=float(math.sqrt((W * res * res).sum() / W.sum())))
+
+
+def _solve_vertex(fits, x0, floor_var=1e-4):
+    """Point where the curves meet (Gauss-Newton); returns (x, cov) or (None, None)."""
+    fits = [f for f in fits if f is not None]
+    if len(fits) < 2:
+        return None, None
+    x, y = float(x0[0]), float(x0[1])
+    pars = [(f.origin[0], f.origin[1], f.t[0], f.t[1], f.coef[0], f.coef[1], f.coef[2],
+             f.cov) for f in fits]
+    for _ in range(10):
+        s11 = s12 = s22 = g1 = g2 = 0.0
+        for ox, oy, tx, ty, c0, c1, c2, C in pars:
+            dx, dy = x - ox, y - oy
+            a = dx * tx + dy * ty
+            b = -dx * ty + dy * tx
+            r = b - (c0 + c1 * a + c2 * a * a)
+            sl = c1 + 2.0 * c2 * a
+            jx, jy = -ty - sl * tx, tx - sl * ty
+            var = (C[0, 0] + 2 * a * C[0, 1] + a * a * (C[1, 1] + 2 * C[0, 2])
+                   + 2 * a ** 3 * C[1, 2] + a ** 4 * C[2, 2])
+            wgt = 1.0 / (max(var, 0.0) + floor_var)
+            s11 += wgt * jx * jx
+            s12 += wgt * jx * jy
+            s22 += wgt * jy * jy
+            g1 += wgt * jx * r
+            g2 += wgt * jy * r
+        det = s11 * s22 - s12 * s12
+        if not det > 1e-12 * (s11 + s22) ** 2:
+            return None, None
+        ddx = -(s22 * g1 - s12 * g2) / det
+        ddy = -(-s12 * g1 + s11 * g2) / det
+        x += ddx
+        y += ddy
+        if ddx * ddx + ddy * ddy < 1e-10:
+            break
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return None, None
+    cov = np.array([[s22, -s12], [-s12, s11]]) / det
+    return np.array([x, y]), cov
+
+
+@dataclass(frozen=True)
+class _Prior:
+    phase: str
+    vertices: np.ndarray       # (2, 2)
+    tangents: np.ndarray       # (4, 2) lateral film tangents at their vertex (towards pins)
+    curv: np.ndarray           # (4,) c2 of the lateral fits
+    tol: float                 # search band half-width (px)
+
+
+def _prior_from_detection(prior: Detection, before: Detection | None, app: Appearance):
+    if prior is None or not prior.found:
+        return None
+    V = prior.vertices.copy()
+    if (before is not None and before.found and before.phase == prior.phase):
+        V = V + (prior.vertices - before.vertices)  # constant-velocity prediction
+    tang = np.zeros((4, 2))
+    curv = np.zeros(4)
+    vidx = _POST_V if prior.phase == "post" else _PRE_V
+    for k in range(4):
+        f = prior.branches[k]
+        if f is None:
+            return None
+        a, _ = f.local(prior.vertices[vidx[k]])
+        tang[k] = f.tangent_at(a)
+        curv[k] = f.coef[2]
+    move = 0.0 if before is None or not before.found else float(
+        np.max(np.linalg.norm(prior.vertices - before.vertices, axis=1)))
+    tol = max(2.0 * app.width_px + 2.0, 4.0) + 0.5 * move
+    return _Prior(prior.phase, V, tang, curv, tol)
+
+
+def _init_prior(frame, cal, app, ex):
+    """Trace the four lateral films from their pins (or the image border) to the junction."""
+    r = _hat(frame, app.dark_films, app.kernel, app.pre_sigma)
+    wg = app.width_px
+    traces = []
+    if cal is not None and cal.has_pins and math.isfinite(cal.pin_radius_px):
+        span = float(np.linalg.norm(cal.pins_px[3] - cal.pins_px[0]))
+        for k in range(4):
+            tr = _trace_from_pin(r, cal, k, app.threshold, width_guess=wg, max_len=0.9 * span)
+            traces.append(tr)
+    else:
+        anchors = _border_anchors(r, app.threshold, ex, margin=app.kernel)
+        if anchors is None:
+            return None
+        span = float(np.hypot(*frame.shape[:2]))
+        for p, inward in anchors:
+            traces.append(_trace(r, p, inward, app.threshold, step=max(1.5, 0.8 * wg),
+                                 half=max(2.0 * wg + 2.0, 4.0), max_len=span))
+    if any(t is None or len(t) < 3 for t in traces):
+        return None
+    merge_d = 1.5 * wg + 2.0
+    # where two traces first meet: the pair of points (one on each, closer than merge_d)
+    # minimising the longer of the two arc lengths from the pins (a trace that runs on past the
+    # junction and reaches the other pin meets the other trace again, but later).
+    first = np.full((4, 4), np.inf)
+    at = np.zeros((4, 4), dtype=int)
+    for i in range(4):
+        for j in range(i + 1, 4):
+            D = np.linalg.norm(traces[i][:, None, :] - traces[j][None, :, :], axis=2)
+            ii, jj = np.nonzero(D < merge_d)
+            if ii.size:
+                q = int(np.argmin(np.maximum(ii, jj)))
+                first[i, j] = first[j, i] = max(ii[q], jj[q])
+                at[i, j], at[j, i] = ii[q], jj[q]
+    partner = np.argmin(first, axis=1)
+    if not np.all(np.isfinite(first[np.arange(4), partner])):
+        return None
+    M = np.array([traces[i][at[i, partner[i]]] for i in range(4)])
+    post_pairs = partner[0] == 1 and partner[1] == 0 and partner[2] == 3 and partner[3] == 2
+    pre_pairs = partner[0] == 2 and partner[2] == 0 and partner[1] == 3 and partner[3] == 1
+    if post_pairs:
+        phase, V = "post", np.array([0.5 * (M[0] + M[1]), 0.5 * (M[2] + M[3])])
+    elif pre_pairs:
+        phase, V = "pre", np.array([0.5 * (M[0] + M[2]), 0.5 * (M[1] + M[3])])
+    else:
+        c = M.mean(axis=0)
+        phase, V = "post", np.array([c, c])
+    vidx = _POST_V if phase == "post" else _PRE_V
+    tang = np.zeros((4, 2))
+    for k in range(4):
+        tr = traces[k]
+        v = V[vidx[k]]
+        dist = np.linalg.norm(tr - v, axis=1)
+        sel = (dist > app.a_min) & (dist < app.a_min + 25.0)
+        # the trace runs pin -> vertex; keep the part before the merge
+        sel[at[k, partner[k]]:] = False
+        if sel.sum() >= 2:
+            q = tr[sel].mean(axis=0)
+        else:
+            q = tr[max(at[k, partner[k]] - 5, 0)]
+        d = q - v
+        nd = np.linalg.norm(d)
+        if nd == 0:
+            return None
+        tang[k] = d / nd
+    return _Prior(phase, V, tang, np.zeros(4), max(4.0 * wg + 4.0, 8.0))
+
+
+def _window(app, cal, k, v, t, shape):
+    a_lo = app.a_min
+    a_hi = a_lo + max(40.0, 15.0 * app.width_px)
+    if cal is not None and cal.has_pins:
+        L = float(np.linalg.norm(cal.pins_px[k] - v))
+        rp = cal.pin_radius_px if math.isfinite(cal.pin_radius_px) else 0.0
+        a_hi = min(a_hi, 0.6 * L, L - rp - 3.0 * app.width_px - 2.0)
+    return a_lo, a_hi
+
+
+def detect_frame(frame: np.ndarray, calibration, appearance: Appearance,
+                 prior: Detection | None = None, before: Detection | None = None, *,
+                 pins_px=None) -> Detection:
+    """Detect the films, both three-fold vertices and l1 in one frame.
+
+    Parameters
+    ----------
+    frame : 2-D array
+        Grey frame (uint8/uint16/float).
+    calibration : Calibration or None
+        Gives the pins (anchors for the search, limits of the fit windows) and the device
+        axis. Without pins the films are picked up where they enter the image.
+    appearance : Appearance
+        From :func:`estimate_appearance` (same video).
+    prior, before : Detection, optional
+        The previous two frames' detections; with them the search is a narrow band around the
+        predicted film pieces (constant-velocity prediction of the vertices).
+    pins_px : (4, 2) array, optional
+        This frame's pins if they differ from the calibration's (sliding pins moving).
+
+    Returns
+    -------
+    Detection
+        Lengths in image px; map to metres with the calibration.
+    """
+    frame = np.asarray(frame)
+    if frame.ndim != 2:
+        raise ValueError(f"frame must be 2-D grey, got shape {frame.shape}")
+    app = appearance
+    if pins_px is not None and calibration is not None:
+        from dataclasses import replace
+
+        calibration = replace(calibration, pins_px=np.asarray(pins_px, float))
+    ex = _device_ex(calibration)
+    pr = _prior_from_detection(prior, before, app)
+    flags = []
+    if pr is None:
+        pr = _init_prior(frame, calibration, app, ex)
+        flags.append("traced")
+        if pr is None:
+            return Detection(phase="none", flags=("no_films",))
+    det = _refine(frame, calibration, app, pr, ex)
+    if det.phase != "none" or "traced" in flags:
+        return _with_flags(det, flags)
+    # tracking failed: start again from the pins
+    pr = _init_prior(frame, calibration, app, ex)
+    if pr is None:
+        return Detection(phase="none", flags=("no_films", "lost"))
+    return _with_flags(_refine(frame, calibration, app, pr, ex), ["traced"])
+
+
+def _with_flags(det: Detection, extra) -> Detection:
+    if not extra:
+        return det
+    from dataclasses import replace
+
+    return replace(det, flags=tuple(dict.fromkeys(list(det.flags) + list(extra))))
+
+
+def _device_ex(cal) -> np.ndarray:
+    if cal is None:
+        return np.array([1.0, 0.0])
+    p = cal.to_image(np.array([[0.0, 0.0], [cal.d1_m, 0.0]]))
+    d = p[1] - p[0]
+    return d / np.linalg.norm(d)
+
+
+def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
+    h, w = frame.shape[:2]
+    V = pr.vertices.copy()
+    tang = pr.tangents.copy()
+    curv = pr.curv.copy()
+    phase = pr.phase
+    tol = pr.tol
+    # ROI: all windows and the central film
+    pts = [V[0], V[1]]
+    for k in range(4):
+        v = V[(_POST_V if phase == "post" else _PRE_V)[k]]
+        _, a_hi = _window(app, cal, k, v, tang[k], frame.shape)
+        pts.append(v + tang[k] * (a_hi + tol))
+    P = np.array(pts)
+    m = tol + 2.0
+    x0 = int(max(math.floor(P[:, 0].min() - m), 0))
+    y0 = int(max(math.floor(P[:, 1].min() - m), 0))
+    x1 = int(min(math.ceil(P[:, 0].max() + m) + 1, w))
+    y1 = int(min(math.ceil(P[:, 1].max() + m) + 1, h))
+    if x1 - x0 < 4 or y1 - y0 < 4:
+        return Detection(phase="none", flags=("out_of_frame",))
+    r, _, _ = ridge_image(frame, app, (x0, y0, x1, y1))
+
+    fits = [None] * 4
+    central = None
+    cov = np.full((2, 2, 2), np.nan)
+    schedule = ["wide", "narrow"]
+    it = -1
+    while it + 1 < len(schedule) and it < 8:
+        it += 1
+        wide = schedule[it] == "wide"
+        vidx = _POST_V if phase == "post" else _PRE_V
+        band = tol if wide else 0.5 * app.width_px + 5.0
+        for k in range(4):
+            v = V[vidx[k]]
+            other = V[1 - vidx[k]]
+            a_lo, a_hi = _window(app, cal, k, v, tang[k], frame.shape)
+            if wide or fits[k] is None:
+                pred = (0.0, 0.0, curv[k])
+                o, t = v, tang[k]
+            else:
+                f = fits[k]
+                o, t = f.origin, f.t
+                pred = tuple(f.coef)
+                a_v, _ = f.local(v)
+                a_lo, a_hi = a_lo + a_v, a_hi + a_v
+            fits[k] = _fit_piece(r, x0, y0, o, t, pred, a_lo, a_hi, band, app,
+                                 exclude=((other, app.a_min),), centred=not wide)
+        if sum(f is not None for f in fits) < 3:
+            return Detection(phase="none", flags=("no_films",), branches=tuple(fits) + (None,))
+        # topology from the lateral films
+        XL, _ = _solve_vertex([fits[0], fits[1]], V[0] if phase == "post" else 0.5 * V.sum(0))
+        XR, _ = _solve_vertex([fits[2], fits[3]], V[1] if phase == "post" else 0.5 * V.sum(0))
+        signed = float((XR - XL) @ ex) if XL is not None and XR is not None else math.nan
+        if math.isfinite(signed):
+            new_phase = "post" if signed > 0 else "pre"
+        else:
+            new_phase = phase
+        if new_phase == "post":
+            Vn = np.array([XL, XR]) if XL is not None and XR is not None else None
+        else:
+            XB, _ = _solve_vertex([fits[0], fits[2]], 0.5 * V.sum(0))
+            XT, _ = _solve_vertex([fits[1], fits[3]], 0.5 * V.sum(0))
+            Vn = np.array([XB, XT]) if XB is not None and XT is not None else None
+        if Vn is None:
+            return Detection(phase="none", flags=("no_vertex",), branches=tuple(fits) + (None,))
+        if new_phase != phase and len(schedule) < 8:
+            schedule = schedule[:it + 1] + ["wide", "narrow", "narrow"]
+        phase, V = new_phase, Vn
+        vidx = _POST_V if phase == "post" else _PRE_V
+        # central film between the vertices (new film after the T1, old film before)
+        Lc = float(np.linalg.norm(V[1] - V[0]))
+        central = None
+        if Lc > 2 * app.a_min + 4.0:
+            tc = (V[1] - V[0]) / Lc
+            central = _fit_piece(r, x0, y0, V[0], tc, (0.0, 0.0, 0.0), app.a_min,
+                                 Lc - app.a_min, max(band, 2.5 * app.width_px) if wide else band,
+                                 app)
+        for j in range(2):
+            group = [fits[k] for k in range(4) if vidx[k] == j]
+            if central is not None:
+                group.append(central)
+            x, c = _solve_vertex(group, V[j])
+            if x is None:
+                return Detection(phase="none", flags=("no_vertex",),
+                                 branches=tuple(fits) + (central,))
+            V[j], cov[j] = x, c
+        for k in range(4):
+            f = fits[k]
+            if f is not None:
+                a, _ = f.local(V[vidx[k]])
+                tang[k] = f.tangent_at(a)
+                curv[k] = f.coef[2]
+    # outputs
+    flags = []
+    if phase == "pre":
+        flags.append("pre_t1")
+    if not (0 <= V[:, 0].min() and V[:, 0].max() <= w - 1 and 0 <= V[:, 1].min()
+            and V[:, 1].max() <= h - 1):
+        flags.append("out_of_frame")
+    if any(f is None for f in fits):
+        flags.append("no_films")
+    widths = [f.width_px for f in fits if f is not None and math.isfinite(f.width_px)]
+    amps = [f.amplitude for f in fits if f is not None]
+    if widths and np.median(widths) > 1.8 * app.width_px + 1.0:
+        flags.append("blur")
+    if amps and np.median(amps) < 0.35 * app.amplitude:
+        flags.append("low_contrast")
+    Lc = float(np.linalg.norm(V[1] - V[0]))
+    if central is not None:
+        a = np.linspace(0.0, Lc, 33)
+        cl = central.points(a)
+        cl[0], cl[-1] = V[0], V[1]
+    else:
+        cl = V.copy()
+    arc = float(np.sum(np.linalg.norm(np.diff(cl, axis=0), axis=1)))
+    u = (V[1] - V[0]) / Lc if Lc > 0 else ex
+    err = float(math.sqrt(max(u @ cov[0] @ u + u @ cov[1] @ u, 0.0)))
+    if phase == "post":
+        if central is None:
+            flags.append("short_l1")
+        return Detection(phase="post", vertices=V, vertex_cov=cov, l1_px=Lc, l1_arc_px=arc,
+                         l1_err_px=err, signed_l1_px=float((V[1] - V[0]) @ ex), centreline=cl,
+                         branches=tuple(fits) + (central,), flags=tuple(flags))
+    XL, _ = _solve_vertex([fits[0], fits[1]], V.mean(0))
+    XR, _ = _solve_vertex([fits[2], fits[3]], V.mean(0))
+    signed = float((XR - XL) @ ex) if XL is not None and XR is not None else math.nan
+    return Detection(phase="pre", vertices=V, vertex_cov=cov, l_old_px=Lc, signed_l1_px=signed,
+                     centreline=cl, branches=tuple(fits) + (central,), flags=tuple(flags))

@@ -1,0 +1,307 @@
+r"""Batch extraction: frames -> per-frame l1 table (+ calibration, T1, flags).
+
+:func:`extract` maps :func:`pipeline.detect.detect_frame` over the frames (decoded ahead in a
+thread), tracking the vertices from frame to frame, then finds the T1 and builds the table of
+:mod:`pipeline.l1table`. Frames where the films cannot be measured stay in the table as NaN rows
+with a reason in ``flags``; nothing is dropped or interpolated.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ExtractionResult:
+    """Outcome of :func:`extract`.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        One row per frame read, columns :data:`pipeline.l1table.L1_COLUMNS` (SI and px).
+    meta : dict
+        The JSON sidecar (calibration, fps, T1, provenance, options).
+    calibration : Calibration
+        Image -> device map used.
+    appearance : Appearance
+        Film look estimated from the footage.
+    detections : tuple of Detection
+        Per-frame detections (for overlays), same order as ``table``.
+    t1 : T1Estimate
+        The T1 used for ``t_s``.
+    stopped_at : int or None
+        First frame that could not be read (truncated/corrupt source), None if all were read.
+    message : str
+        Summary (frames ok, T1, where reading stopped).
+    """
+
+    table: object
+    meta: dict
+    calibration: object
+    appearance: object
+    detections: tuple = field(repr=False, default=())
+    t1: object = None
+    stopped_at: int | None = None
+    message: str = ""
+
+    @property
+    def success(self) -> bool:
+        return bool(self.table["ok"].any())
+
+    def write(self, path) -> tuple[Path, Path]:
+        """Write the table and its sidecar atomically (:func:`pipeline.l1table.write_l1_csv`)."""
+        from .l1table import write_l1_csv
+
+        return write_l1_csv(self.table, path, self.meta)
+
+
+def _reference_pins(frames, cal0, n_ref: int = 5):
+    """Average pin positions over up to ``n_ref`` frames at the end of the video (pins at their
+    final place); returns (pins, frames used)."""
+    from .calibrate import track_pins
+
+    n = len(frames)
+    idx = sorted({max(n - 1 - 2 * k, 0) for k in range(n_ref)})
+    got = []
+    for i in idx:
+        try:
+            img = frames[i]
+        except (InputError, IndexError):
+            continue
+        got.append((i, track_pins(img, cal0.pins_px, cal0.pin_radius_px)))
+    return got
+
+
+def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float = 0.04,
+            t1_frame: int | None = None, progress: bool = False, fixed_side: str = "left",
+            device_frame: str = "auto", start: int = 0, stop: int | None = None,
+            keep_detections: bool = True) -> ExtractionResult:
+    r"""Extract l1(t) from a video or frame folder.
+
+    Parameters
+    ----------
+    frames : str, Path, FrameSequence or (n, h, w) array
+        The footage (see :func:`pipeline.frames.open_frames`).
+    calibration : Calibration, optional
+        Image -> device map. Default: detect the four pins (fixed-pin spacing = ``d1_m``).
+        Give :func:`~pipeline.calibrate.calibration_from_scale` when the pins are out of frame.
+    fps : float, optional
+        Frame rate (1/s); default the container's. Required for frame folders.
+    d1_m : float
+        Fixed-pin spacing (m), default 0.04 (ignored if ``calibration`` is given).
+    t1_frame : int, optional
+        Manual T1 frame (t_s = 0 there); default: found from the film topology.
+    progress : bool
+        Show a tqdm progress bar.
+    fixed_side : str
+        Image side of the fixed pin pair (see :func:`pipeline.calibrate.order_pins`).
+    device_frame : {"auto", "similarity", "homography"}
+        Image -> device map from the pins.
+    start, stop : int
+        Frame range to process.
+
+    Returns
+    -------
+    ExtractionResult
+
+    Raises
+    ------
+    InputError
+        Unreadable input, unknown frame rate, pins not found, no T1 found.
+    """
+
+    from . import __version__
+    from .calibrate import calibrate_frame, calibration_from_pins, track_pins
+    from .detect import estimate_appearance
+    from .frames import ArrayFrames, FrameSequence, open_frames
+    from .t1 import T1NotFound, find_t1, manual_t1
+
+    own = False
+    if isinstance(frames, (str, Path)):
+        frames = open_frames(frames, fps=fps)
+        own = True
+    elif isinstance(frames, np.ndarray):
+        frames = ArrayFrames(frames, fps=fps)
+    elif not isinstance(frames, FrameSequence):
+        raise TypeError("frames must be a path, a FrameSequence or an (n, h, w) array")
+    try:
+        src = str(frames.path)
+        fps = float(fps) if fps is not None else frames.fps
+        if fps is None or not (fps > 0 and math.isfinite(fps)):
+            raise InputError("frame rate unknown", where=src,
+                             fix="give --fps (frames per second of the recording)")
+        n_total = len(frames)
+        stop = n_total if stop is None else min(int(stop), n_total)
+        start = int(start)
+        if not 0 <= start < stop:
+            raise InputError(f"empty frame range {start}..{stop}", where=src)
+        first = frames[start]
+        # --- calibration (pins at their final place: reference frames at the end)
+        moving = False
+        pins0 = None
+        if calibration is None:
+            cal_first = cal_last = err = None
+            try:
+                cal_first = calibrate_frame(first, d1_m, mode=device_frame,
+                                            fixed_side=fixed_side, where=f"frame {start}")
+            except InputError as exc:
+                err = exc
+            last_img = None
+            if stop - 1 > start:
+                try:
+                    last_img = frames[stop - 1]
+                    cal_last = calibrate_frame(last_img, d1_m, mode=device_frame,
+                                               fixed_side=fixed_side, where=f"frame {stop - 1}")
+                except InputError as exc:
+                    err = err or exc
+            base = cal_last or cal_first
+            if base is None:
+                raise InputError(err.what, where=f"{src} {err.where}", fix=err.fix)
+            ref = _reference_pins(frames[start:stop], base) if stop - start > 1 else []
+            P = np.mean([p for _, p in ref], axis=0) if ref else base.pins_px
+            if cal_first is not None:
+                pins0 = cal_first.pins_px
+                moving = bool(np.max(np.linalg.norm(P - pins0, axis=1)) > 0.5)
+            used = [start + i for i, _ in ref] or ["one"]
+            calibration = calibration_from_pins(
+                P, d1_m, mode=device_frame, image_shape=first.shape[:2],
+                pin_radius_px=base.pin_radius_px,
+                source=f"pins detected in {src}, mean of frames {used}")
+        cal = calibration
+        ref_img = frames[stop - 1] if stop - 1 != start else first
+        app = estimate_appearance(ref_img, cal)
+        # --- detection loop
+        from .detect import detect_frame
+
+        rows_det, idxs, pins_flags = [], [], []
+        prior = before = None
+        P = pins0 if moving else None
+        it = frames.iter_frames(start, stop)
+        if progress:
+            from tqdm.auto import tqdm
+
+            it = tqdm(it, total=stop - start, desc=Path(src).name, unit="frame", leave=False)
+        for i, img in it:
+            flag_pins = False
+            if P is not None:
+                P = track_pins(img, P, cal.pin_radius_px)
+                if np.max(np.linalg.norm(P - cal.pins_px, axis=1)) < 0.3:
+                    P = None  # pins settled at their calibrated place
+                else:
+                    flag_pins = True
+            det = detect_frame(img, cal, app, prior, before, pins_px=P)
+            rows_det.append(det)
+            idxs.append(i)
+            pins_flags.append(flag_pins)
+            if det.found:
+                before, prior = prior, det
+            else:
+                before = prior = None
+        stopped_at = frames.stopped_at
+        stop_reason = frames.stop_reason
+    finally:
+        if own:
+            frames.close()
+    if not idxs:
+        raise InputError("no frame could be read", where=src)
+    # --- T1
+    phase = np.array([d.phase for d in rows_det], dtype=object)
+    signed = np.array([d.signed_l1_px for d in rows_det])
+    if t1_frame is not None:
+        t1 = manual_t1(t1_frame)
+    else:
+        try:
+            t1 = find_t1(np.array(idxs), phase, signed)
+        except T1NotFound as exc:
+            raise InputError(f"no T1 found ({exc})", where=src,
+                             fix="give the frame of the T1 with --t1-frame N") from None
+    t1_time_s = t1.time_frames / fps
+    # --- table
+    table = _build_table(idxs, rows_det, pins_flags, cal, fps, t1)
+    n_ok = int(table["ok"].sum())
+    msg = (f"{len(table)} frames read, {n_ok} with l1; T1 at frame {t1.frame} "
+           f"({t1.method}, t = {t1_time_s:.6g} s from frame 0)")
+    if stopped_at is not None:
+        msg += f"; reading stopped at frame {stopped_at} of {n_total} ({stop_reason})"
+    synthetic = None
+    sc = Path(src + ".synthetic.json")
+    if sc.exists():
+        try:
+            synthetic = bool(json.loads(sc.read_text()).get("synthetic", False))
+        except (OSError, json.JSONDecodeError):
+            synthetic = None
+    meta = {
+        "px_per_m": cal.px_per_m, "d1_m": cal.d1_m, "d2_m": cal.d2_m, "w": cal.w, "fps": fps,
+        "t1_frame": int(t1.frame), "t1_time_s": t1_time_s, "t1_method": t1.method,
+        "source": src, "n_frames": int(len(table)), "n_frames_expected": int(stop - start),
+        "first_frame": int(start), "stopped_at": stopped_at, "stop_reason": stop_reason,
+        "n_ok": n_ok, "pins_px": cal.pins_px.tolist() if cal.has_pins else None,
+        "pins_m": cal.pins_m().tolist() if cal.has_pins else None,
+        "pin_names": ["left-bottom", "left-top", "right-bottom", "right-top"],
+        "calibration": cal.to_dict(), "appearance": asdict(app),
+        "options": {"fixed_side": fixed_side, "device_frame": device_frame,
+                    "t1_frame_manual": t1_frame, "start": start, "stop": stop},
+        "synthetic": synthetic, "foamt1_version": __version__, "message": msg,
+    }
+    return ExtractionResult(table=table, meta=meta, calibration=cal, appearance=app,
+                            detections=tuple(rows_det) if keep_detections else (), t1=t1,
+                            stopped_at=stopped_at, message=msg)
+
+
+def _build_table(idxs, dets, pins_flags, cal, fps, t1):
+    import pandas as pd
+
+    n = len(idxs)
+    nan = np.full(n, np.nan)
+    cols = {k: nan.copy() for k in ("l1_px", "l1_m", "l1_arc_px", "l1_arc_m", "l1_err_px",
+                                    "xl_px", "yl_px", "xr_px", "yr_px", "xl_m", "yl_m",
+                                    "xr_m", "yr_m", "l_old_px")}
+    ok = np.zeros(n, bool)
+    flags = []
+    for r, (i, d, pf) in enumerate(zip(idxs, dets, pins_flags, strict=True)):
+        fl = list(d.flags)
+        if pf:
+            fl.append("pins_moved")
+        before_t1 = i < t1.frame
+        if before_t1 and "pre_t1" not in fl:
+            fl.append("pre_t1")
+        if d.phase == "pre" and not before_t1:
+            fl.append("topology")
+        if d.phase == "pre":
+            cols["l_old_px"][r] = d.l_old_px
+        if d.phase == "post":
+            V = d.vertices
+            Vm = cal.to_device(V)
+            cl_m = cal.to_device(d.centreline)
+            cols["l1_px"][r] = d.l1_px
+            cols["l1_arc_px"][r] = d.l1_arc_px
+            cols["l1_err_px"][r] = d.l1_err_px
+            cols["l1_m"][r] = float(np.linalg.norm(Vm[1] - Vm[0]))
+            cols["l1_arc_m"][r] = float(np.sum(np.linalg.norm(np.diff(cl_m, axis=0), axis=1)))
+            cols["xl_px"][r], cols["yl_px"][r] = V[0]
+            cols["xr_px"][r], cols["yr_px"][r] = V[1]
+            cols["xl_m"][r], cols["yl_m"][r] = Vm[0]
+            cols["xr_m"][r], cols["yr_m"][r] = Vm[1]
+        from .detect import BAD_FLAGS
+
+        bad = set(fl) & (BAD_FLAGS | {"topology"})
+        ok[r] = d.phase == "post" and not bad
+        if d.phase == "none" and not fl:
+            fl.append("no_films")
+        flags.append(";".join(dict.fromkeys(fl)))
+    frame = np.asarray(idxs, dtype=int)
+    table = pd.DataFrame({"frame": frame, "t_s": frame / fps - t1.time_frames / fps, **cols,
+                          "ok": ok, "flags": flags})
+    from .l1table import L1_COLUMNS
+
+    return table[list(L1_COLUMNS)]

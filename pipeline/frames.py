@@ -1,0 +1,404 @@
+"""Lazy, random-access, sliceable grey-level frame sequences (pims-like).
+
+:func:`open_frames` opens a video file (whatever OpenCV reads: .avi, .mp4, .mov, ...) or a
+folder of image frames (png/tif/bmp/jpg, sorted by name, with ``fps``). Frames are read only
+when indexed; slicing returns another lazy sequence. Sequential access (``iter_frames``) is the
+fast path: a video is decoded once, in a background thread (OpenCV releases the GIL), and a
+video that is truncated or corrupt part-way stops cleanly at the last readable frame, which is
+reported (``FrameSequence.stopped_at``).
+
+Every frame is a 2-D array (grey; colour input is converted with OpenCV's BGR->grey weights),
+dtype uint8 or uint16 as stored.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import queue
+import threading
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".wmv", ".mpg", ".mpeg", ".webm")
+IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg", ".pgm", ".ppm")
+
+
+def _to_grey(img: np.ndarray) -> np.ndarray:
+    import cv2
+
+    if img.ndim == 2:
+        return img
+    if img.ndim == 3 and img.shape[2] == 1:
+        return img[:, :, 0]
+    if img.ndim == 3 and img.shape[2] == 3:
+        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    if img.ndim == 3 and img.shape[2] == 4:
+        return cv2.cvtColor(img, cv2.COLOR_BGRA2GRAY)
+    raise ValueError(f"unsupported frame shape {img.shape}")
+
+
+class FrameSequence(Sequence):
+    """Base class: ``len``, ``seq[i]`` (an array), ``seq[a:b]``/``seq[[i, j]]`` (a lazy view),
+    ``iter_frames()``, context manager.
+
+    Attributes
+    ----------
+    path : Path
+        Source file or folder.
+    fps : float or None
+        Frames per second (1/s), from the container or the caller.
+    frame_shape : tuple of int
+        (height, width) in px.
+    stopped_at : int or None
+        Set by :meth:`iter_frames` when the source could not be read past this frame index
+        (truncated or corrupt); None while everything read was fine.
+    stop_reason : str
+        Why reading stopped early (empty if it did not).
+    """
+
+    path: Path
+    fps: float | None
+    frame_shape: tuple[int, int]
+    stopped_at: int | None = None
+    stop_reason: str = ""
+
+    # -- subclass API
+    def _n(self) -> int:
+        raise NotImplementedError
+
+    def _get(self, i: int) -> np.ndarray:
+        raise NotImplementedError
+
+    def _iter_from(self, start: int, stop: int) -> Iterator[tuple[int, np.ndarray]]:
+        for i in range(start, stop):
+            yield i, self._get(i)
+
+    # -- public API
+    def __len__(self) -> int:
+        return self._n()
+
+    def __getitem__(self, key):
+        n = len(self)
+        if isinstance(key, slice):
+            return FrameView(self, range(n)[key])
+        if isinstance(key, (list, tuple, np.ndarray)):
+            idx = [int(k) for k in key]
+            for k in idx:
+                if not -n <= k < n:
+                    raise IndexError(f"frame {k} out of range 0..{n - 1}")
+            return FrameView(self, [k % n for k in idx])
+        k = int(key)
+        if not -n <= k < n:
+            raise IndexError(f"frame {k} out of range 0..{n - 1}")
+        return self._get(k % n)
+
+    def __iter__(self):
+        for _, img in self.iter_frames():
+            yield img
+
+    def iter_frames(self, start: int = 0, stop: int | None = None, *,
+                    prefetch: int = 8) -> Iterator[tuple[int, np.ndarray]]:
+        """Yield ``(index, frame)`` for ``start <= index < stop`` in order, decoding ahead in a
+        thread. Stops early (setting :attr:`stopped_at`) if the source is unreadable from some
+        frame on."""
+        stop = len(self) if stop is None else min(int(stop), len(self))
+        self.stopped_at, self.stop_reason = None, ""
+        src = self._iter_from(int(start), stop)
+        if prefetch <= 0:
+            yield from self._guarded(src, stop)
+            return
+        q: queue.Queue = queue.Queue(maxsize=prefetch)
+        done = object()
+        stop_flag = threading.Event()
+
+        def work():
+            try:
+                for item in self._guarded(src, stop):
+                    while not stop_flag.is_set():
+                        try:
+                            q.put(item, timeout=0.1)
+                            break
+                        except queue.Full:
+                            continue
+                    if stop_flag.is_set():
+                        return
+            except BaseException as exc:  # re-raised in the consumer
+                q.put(exc)
+            q.put(done)
+
+        th = threading.Thread(target=work, name="foamt1-decode", daemon=True)
+        th.start()
+        try:
+            while True:
+                item = q.get()
+                if item is done:
+                    break
+                if isinstance(item, BaseException):
+                    raise item
+                yield item
+        finally:
+            stop_flag.set()
+            th.join(timeout=5)
+
+    def _guarded(self, src, stop):
+        expect = None
+        for i, img in src:
+            if img is None:
+                self.stopped_at = i
+                self.stop_reason = f"frame {i} could not be decoded"
+                return
+            expect = i + 1
+            yield i, img
+        if expect is not None and expect < stop and self.stopped_at is None:
+            self.stopped_at = expect
+            self.stop_reason = f"no frame readable after frame {expect - 1}"
+
+    def close(self) -> None:
+        """Release the underlying reader (idempotent)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    def __repr__(self) -> str:
+        h, w = self.frame_shape
+        return (f"<{type(self).__name__} {self.path} {len(self)} frames {w}x{h} px "
+                f"fps={self.fps}>")
+
+
+class FrameView(FrameSequence):
+    """A lazy subset of another sequence (what slicing returns)."""
+
+    def __init__(self, parent: FrameSequence, indices):
+        self.parent, self.indices = parent, list(indices)
+        self.path, self.fps, self.frame_shape = parent.path, parent.fps, parent.frame_shape
+
+    def _n(self) -> int:
+        return len(self.indices)
+
+    def _get(self, i: int) -> np.ndarray:
+        return self.parent[self.indices[i]]
+
+    def _iter_from(self, start, stop):
+        idx = self.indices[start:stop]
+        contiguous = idx and idx == list(range(idx[0], idx[0] + len(idx)))
+        if contiguous:
+            for j, (_, img) in enumerate(self.parent._iter_from(idx[0], idx[-1] + 1)):
+                yield start + j, img
+        else:
+            for j, k in enumerate(idx):
+                yield start + j, self.parent[k]
+
+    @property
+    def source_indices(self) -> list[int]:
+        return self.indices
+
+
+class VideoFrames(FrameSequence):
+    """Frames of a video file read with ``cv2.VideoCapture``.
+
+    Parameters
+    ----------
+    path : str or Path
+        Video file.
+    fps : float, optional
+        Override the container's frame rate (1/s) — high-speed cameras often store a playback
+        rate, not the recording rate.
+    """
+
+    def __init__(self, path, fps: float | None = None):
+        import cv2
+
+        self.path = Path(path)
+        if not self.path.exists():
+            raise InputError("file not found", where=str(self.path),
+                             fix="check the path (videos: .avi .mp4 .mov; or a frame folder)")
+        if not os.access(self.path, os.R_OK):
+            raise InputError("file not readable (permissions)", where=str(self.path))
+        self._cap = cv2.VideoCapture(str(self.path))
+        if not self._cap.isOpened():
+            raise InputError("not a video OpenCV can open", where=str(self.path),
+                             fix="convert it (e.g. ffmpeg -i in.xxx -c:v mjpeg out.avi) or give "
+                             "a folder of png/tif frames with --fps")
+        ok, first = self._cap.read()
+        if not ok or first is None:
+            self._cap.release()
+            raise InputError("no frame could be decoded (empty, truncated or not a video)",
+                             where=str(self.path), fix="check the file plays in a video player")
+        self._first = _to_grey(first)
+        self.frame_shape = self._first.shape[:2]
+        n = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        self._n_frames = max(n, 1)
+        cfps = float(self._cap.get(cv2.CAP_PROP_FPS) or 0.0)
+        self.container_fps = cfps if math.isfinite(cfps) and cfps > 0 else None
+        self.fps = float(fps) if fps is not None else self.container_fps
+        self._pos = 1  # next frame the capture will return
+        self._lock = threading.Lock()
+
+    def _n(self) -> int:
+        return self._n_frames
+
+    def _seek(self, i: int) -> None:
+        import cv2
+
+        if i != self._pos:
+            self._cap.set(cv2.CAP_PROP_POS_FRAMES, float(i))
+            self._pos = i
+
+    def _read(self) -> np.ndarray | None:
+        ok, img = self._cap.read()
+        self._pos += 1
+        return _to_grey(img) if ok and img is not None else None
+
+    def _get(self, i: int) -> np.ndarray:
+        if i == 0:
+            return self._first.copy()
+        with self._lock:
+            self._seek(i)
+            img = self._read()
+        if img is None:
+            raise InputError(f"frame {i} could not be decoded (truncated or corrupt video)",
+                             where=str(self.path))
+        return img
+
+    def _iter_from(self, start, stop):
+        with self._lock:
+            i = start
+            if i == 0 and i < stop:
+                yield 0, self._first.copy()
+                i = 1
+            self._seek(i)
+            while i < stop:
+                img = self._read()
+                yield i, img
+                if img is None:
+                    return
+                i += 1
+
+    def close(self) -> None:
+        cap = getattr(self, "_cap", None)
+        if cap is not None:
+            cap.release()
+            self._cap = None
+
+
+class ImageFolderFrames(FrameSequence):
+    """A folder of image frames, sorted by file name (natural order of the digits).
+
+    Parameters
+    ----------
+    path : str or Path
+        Folder with png/tif/bmp/jpg frames (one format).
+    fps : float
+        Recording frame rate (1/s); image folders carry none.
+    """
+
+    def __init__(self, path, fps: float | None = None):
+        import re
+
+        self.path = Path(path)
+        if not self.path.is_dir():
+            raise InputError("not a folder", where=str(self.path))
+        files = [p for p in self.path.iterdir()
+                 if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")]
+        if not files:
+            raise InputError("folder holds no image frames (png/tif/bmp/jpg)",
+                             where=str(self.path))
+
+        def key(p: Path):
+            return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)]
+
+        self.files = sorted(files, key=key)
+        self.fps = float(fps) if fps is not None else None
+        first = self._load(0)
+        if first is None:
+            raise InputError("first frame is not a readable image", where=str(self.files[0]))
+        self.frame_shape = first.shape[:2]
+
+    def _load(self, i: int) -> np.ndarray | None:
+        import cv2
+
+        img = cv2.imread(str(self.files[i]), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            return None
+        img = _to_grey(img)
+        if img.dtype not in (np.uint8, np.uint16):
+            img = np.clip(img, 0, None)
+            img = (img / max(float(img.max()), 1e-12) * 65535).astype(np.uint16)
+        return img
+
+    def _n(self) -> int:
+        return len(self.files)
+
+    def _get(self, i: int) -> np.ndarray:
+        img = self._load(i)
+        if img is None:
+            raise InputError(f"frame {i} is not a readable image", where=str(self.files[i]))
+        if img.shape[:2] != self.frame_shape:
+            raise InputError(f"frame {i} has size {img.shape[1]}x{img.shape[0]}, the first "
+                             f"frame {self.frame_shape[1]}x{self.frame_shape[0]}",
+                             where=str(self.files[i]))
+        return img
+
+    def _iter_from(self, start, stop):
+        for i in range(start, stop):
+            img = self._load(i)
+            if img is not None and img.shape[:2] != self.frame_shape:
+                img = None
+            yield i, img
+            if img is None:
+                return
+
+
+class ArrayFrames(FrameSequence):
+    """Frames already in memory, (n, height, width) array (tests, synthetic data)."""
+
+    def __init__(self, frames, fps: float | None = None, path: str = "<array>"):
+        arr = np.asarray(frames)
+        if arr.ndim == 4:
+            arr = np.stack([_to_grey(f) for f in arr])
+        if arr.ndim != 3:
+            raise ValueError(f"frames must be (n, height, width), got shape {arr.shape}")
+        self._arr, self.fps, self.path = arr, fps, Path(path)
+        self.frame_shape = arr.shape[1:3]
+
+    def _n(self) -> int:
+        return len(self._arr)
+
+    def _get(self, i: int) -> np.ndarray:
+        return self._arr[i]
+
+
+def open_frames(path, fps: float | None = None) -> FrameSequence:
+    """Open a video file or a folder of frames.
+
+    Parameters
+    ----------
+    path : str or Path
+        Video file (.avi, .mp4, .mov, ... anything OpenCV decodes) or a folder of image frames.
+    fps : float, optional
+        Frame rate (1/s). Required for frame folders; overrides the container's rate for videos.
+
+    Raises
+    ------
+    InputError
+        Missing or unreadable path, not a video, empty folder — naming the path and what to do.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise InputError("no such file or folder", where=str(p),
+                         fix="check the path (videos: .avi .mp4 .mov; or a frame folder)")
+    if p.is_dir():
+        return ImageFolderFrames(p, fps=fps)
+    if p.suffix.lower() in IMAGE_SUFFIXES:
+        raise InputError("a single image, not a video", where=str(p),
+                         fix="pass the folder that holds all the frames")
+    return VideoFrames(p, fps=fps)

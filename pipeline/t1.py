@@ -1,0 +1,138 @@
+r"""The T1 instant from the per-frame detections.
+
+The detector's ``signed_l1_px`` (from the four lateral films alone) is negative while the old
+central film exists and positive once the new film l1 does; it crosses zero at the four-fold
+vertex. The T1 frame is the first frame of the final run of post-T1 frames (isolated glitches
+tolerated), and the sub-frame instant is the zero crossing of ``signed_l1_px`` interpolated
+linearly between the last pre-T1 and the first post-T1 frame. A video that starts at the T1
+(no pre-T1 frame) gets the instant by extrapolating the first post-T1 lengths back to zero,
+limited to one frame interval; one that starts long after it has no detectable T1
+(:class:`T1NotFound`) — give the frame by hand (``--t1-frame``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+class T1NotFound(ValueError):
+    """No T1 in the data (message says why)."""
+
+
+@dataclass(frozen=True)
+class T1Estimate:
+    """Where the T1 happened.
+
+    Attributes
+    ----------
+    frame : int
+        First frame after the T1 (t_s >= 0 from here on).
+    time_frames : float
+        Sub-frame instant of the T1 in frame units (frame index where t_s = 0), in
+        ``(frame - 1, frame]``.
+    method : str
+        ``"zero-crossing"``, ``"extrapolated"`` (video starts at the T1) or ``"manual"``.
+    n_pre, n_post : int
+        Frames classified before / after the T1.
+    """
+
+    frame: int
+    time_frames: float
+    method: str
+    n_pre: int = 0
+    n_post: int = 0
+
+
+def manual_t1(frame: int) -> T1Estimate:
+    """The T1 at a given frame (``--t1-frame``): t_s = 0 exactly at that frame."""
+    f = int(frame)
+    if f < 0:
+        raise ValueError(f"t1 frame must be >= 0, got {frame!r}")
+    return T1Estimate(frame=f, time_frames=float(f), method="manual")
+
+
+def find_t1(frames, phase, signed_l1_px, *, min_post: int = 3, glitch_frac: float = 0.05,
+            late_fraction: float = 0.3) -> T1Estimate:
+    """Find the T1 from per-frame phases and signed lengths.
+
+    Parameters
+    ----------
+    frames : array of int
+        Frame indices (increasing).
+    phase : array of str
+        ``"pre"``, ``"post"`` or anything else (not found) per frame.
+    signed_l1_px : array of float
+        Signed new-film length (px), negative before the T1.
+    min_post : int
+        Post-T1 frames needed after the T1 frame.
+    glitch_frac : float
+        Fraction of contrary frames tolerated after the T1 (misdetections).
+    late_fraction : float
+        A video whose first post-T1 length exceeds this fraction of its last lengths is taken
+        to start after the T1 (no T1 found).
+
+    Raises
+    ------
+    T1NotFound
+        Too few post-T1 frames, or the video starts long after the T1.
+    """
+    frames = np.asarray(frames, dtype=int)
+    phase = np.asarray(phase, dtype=object)
+    s = np.asarray(signed_l1_px, dtype=float)
+    valid = np.isin(phase, ["pre", "post"]) & np.isfinite(s)
+    idx = np.nonzero(valid)[0]
+    if idx.size == 0:
+        raise T1NotFound("no frame shows the film network")
+    post = phase[idx] == "post"
+    n_post_total = int(post.sum())
+    if n_post_total < min_post:
+        raise T1NotFound(f"only {n_post_total} frame(s) show a new film after a T1")
+    # candidate T1 positions: a valid post frame such that what follows is post except glitches
+    pre_after = np.cumsum(~post[::-1])[::-1]  # pre frames at or after each position
+    n_after = np.arange(len(post), 0, -1)
+    f_pos = None
+    for j in range(len(post)):
+        if not post[j]:
+            continue
+        run = post[j:j + min_post]
+        if run.size < min_post or not run.all():
+            continue
+        if pre_after[j] <= max(1, glitch_frac * n_after[j]):
+            f_pos = j
+            break
+    if f_pos is None:
+        raise T1NotFound("the film network never settles into the post-T1 topology")
+    f = int(frames[idx[f_pos]])
+    pre_before = np.nonzero(~post[:f_pos])[0]
+    n_pre = int(pre_before.size)
+    if n_pre:
+        p = int(pre_before[-1])
+        fp, sp = int(frames[idx[p]]), float(s[idx[p]])
+        sf = float(s[idx[f_pos]])
+        if sf > sp:
+            tc = fp + (0.0 - sp) / (sf - sp) * (f - fp)
+        else:
+            tc = float(f)
+        tc = float(np.clip(tc, max(fp, f - 1), f))
+        return T1Estimate(frame=f, time_frames=tc, method="zero-crossing", n_pre=n_pre,
+                          n_post=n_post_total)
+    # no pre-T1 frame: the video must start at the T1
+    first = s[idx[f_pos]]
+    tail = s[idx[post]][-max(3, n_post_total // 10):]
+    final = float(np.median(tail))
+    if not (final > 0) or first > late_fraction * final:
+        raise T1NotFound(
+            f"the video starts after the T1 (first new-film length {first:.1f} px is "
+            f"{first / final:.0%} of the last ones)" if final > 0 else
+            "no growing new film")
+    k = min(3, n_post_total)
+    fr = frames[idx[f_pos:f_pos + k]].astype(float)
+    sl = s[idx[f_pos:f_pos + k]]
+    slope = np.polyfit(fr, sl, 1)[0] if k >= 2 else math.nan
+    tc = f - first / slope if slope > 0 else float(f)
+    tc = float(np.clip(tc, f - 1, f))
+    return T1Estimate(frame=f, time_frames=tc, method="extrapolated", n_pre=0,
+                      n_post=n_post_total)
