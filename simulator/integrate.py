@@ -250,11 +250,10 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
             cur = dyn.net.with_state(X, N)
             changed = False
             i = find_t1(cur, t1_length)
-            while i is not None:
-                cur = apply_t1(cur, i)
+            if i is not None:  # one T1 per step; the new film starts at 1.5 x the threshold
+                cur = apply_t1(cur, i, new_length=1.5 * t1_length)
                 log.events["t1"].append(t)
                 changed = True
-                i = find_t1(cur, t1_length) if len(log.events["t1"]) < 10_000 else None
             if changed or needs_remesh(cur, l_min, l_max):
                 cur, ns, nm = remesh(cur, l_min, l_max)
                 log.events["split"].extend([t] * ns)

@@ -129,12 +129,13 @@ def find_t1(net: Network, threshold: float) -> int | None:
     return None
 
 
-def apply_t1(net: Network, film: int) -> Network:
+def apply_t1(net: Network, film: int, new_length: float | None = None) -> Network:
     """Swap neighbours across the short film ``film`` (joining vertices A and B).
 
-    The film is rotated by 90 degrees about its midpoint (Surface Evolver style, same length
-    and molecules); each new vertex keeps the two films, one formerly at A and one formerly at
-    B, that lie on its side of the old film's line.
+    The film is rotated by 90 degrees about its midpoint (Surface Evolver style) keeping its
+    molecules; each new vertex keeps the two films, one formerly at A and one formerly at B,
+    that lie on its side of the old film's line. ``new_length`` (default: unchanged) sets the
+    rotated film's length, so that it does not flip straight back.
     """
     f = net.films[film]
     A, B = int(f[0]), int(f[1])
@@ -142,6 +143,8 @@ def apply_t1(net: Network, film: int) -> Network:
     m = 0.5 * (xa + xb)
     d = xb - xa
     half = 0.5 * d
+    if new_length is not None:
+        half = half * (0.5 * new_length / np.hypot(half[0], half[1]))
     nrm = np.array([-d[1], d[0]]) / np.hypot(d[0], d[1])
     others = []  # (film index, which end, direction from the vertex)
     for i, g in enumerate(net.films):

@@ -15,15 +15,18 @@ Discretisation (each film a polyline of segments j with molecules N_j, length l_
 * Vertex, net force :math:`F = \sum_i \gamma_i e_i` over its three segments:
   ``vertex_drag="sum"``: :math:`v = F/\sum l_i` (paper Eq. vertex_Dless);
   ``"half"``: :math:`v = F/(\sum l_i/2)`; ``"normal"`` (default): :math:`M v = F`,
-  :math:`M = \sum_i (l_i/2)(n_i n_i^T + c\hat\mu\, e_i e_i^T)` (c = 1 with surfactant, 0 for
-  ``vf``): the plate drag on the normal motion and the surface drag on the tangential motion
-  of the three adjacent half-segments, the same discretisation as at an interior point.
+  :math:`M = \sum_i (l_i/2)\, n_i n_i^T`: the plate drag on the normal motion of the three
+  adjacent half-segments, the same discretisation as at an interior point. (A surface drag
+  :math:`\hat\mu (l_i/2) e_i e_i^T` on their tangential motion as well was tried and
+  rejected: it is an O(1) change of the vertex mobility that vanishes only linearly with the
+  segment length; measured t80 at h = 0.04/0.02/0.01: 1.388/1.366/1.356 with it,
+  1.3465/1.3462/1.3457 without, for Ê = μ̂ = 1.)
 * ``st``: each film stays straight between its end nodes; interior points are stored as their
   fraction ``f`` along the chord and slide along it with the Marangoni velocity (lab frame).
   Vertex drag (``"normal"``): the plate drag of whole straight films rotating about their far
   end, :math:`\int_0^L v_n^2 ds` with :math:`v_n` linear in s, giving :math:`(L/3) n n^T` on a
   vertex (and :math:`(L/6) n n^T` coupling the two vertices of a film joining two vertices),
-  plus the surface drag :math:`\hat\mu (l_i/2) e_i e_i^T` of the adjacent half-segments.
+  and no tangential drag (as for the other models).
 * Transfer at each vertex (Eq. Satomi_Dless), on its three segments:
   ``"symmetric"``: :math:`dN_i/dt = (\hat D_m/2)\sum_{k\ne i}(\gamma_i-\gamma_k)`;
   ``"cyclic"``: :math:`dN_i/dt = \hat D_m(\gamma_i - \gamma_{i+1})` (labels of
@@ -163,7 +166,7 @@ class Dynamics:
         elif self.drag == "half":
             V = 2.0 * F / lv.sum(axis=1)[:, None]
         else:
-            V = _solve_vertex(lv, e, 0.0 if self.model == "vf" else mu, F)
+            V = _solve_vertex(lv, e, 0.0, F)
         # ---- interior points
         up, un = u[tp.ip_prev], u[tp.ip_next]
         gp, gn = g[tp.ip_prev], g[tp.ip_next]
@@ -182,7 +185,7 @@ class Dynamics:
 
     def _st_matrix(self, X, e, lv):
         """(2 nv, 2 nv) drag matrix of the vertices in the st model (see module docs)."""
-        nv, mu = self.nv, self.mu
+        nv = self.nv
         fa, fb, ra, rb = self._fa, self._fb, self._ra, self._rb
         c = X[fb] - X[fa]
         Lf = np.sqrt(c[:, 0] ** 2 + c[:, 1] ** 2)
@@ -198,9 +201,6 @@ class Dynamics:
             if a >= 0 and b >= 0:
                 K[a, :, b, :] += Lf[i] / 6 * nn[i]
                 K[b, :, a, :] += Lf[i] / 6 * nn[i]
-        ee = np.einsum("vk,vki,vkj->vij", 0.5 * mu * lv, e, e)
-        idx = np.arange(nv)
-        K[idx, :, idx, :] += ee
         return K.reshape(2 * nv, 2 * nv)
 
     def _st(self, X, l, u, g, e, lv, F, N):
@@ -287,7 +287,7 @@ class Dynamics:
                 K = self._st_matrix(X, e, lv)
                 minv = 1.0 / max(float(np.linalg.eigvalsh(K).min()), 1e-300)
             else:
-                minv = 1.0 / _min_eig_vertex(lv, e, 0.0 if self.model == "vf" else mu)
+                minv = 1.0 / _min_eig_vertex(lv, e, 0.0)
             rho = max(rho, float(np.max(jac * minv)))
             if self.Dm > 0 and E > 0:
                 rho = max(rho, float(2.0 * self.Dm * E / np.min(N[tp.v_seg])))
