@@ -384,8 +384,9 @@ class _Problem:
     """Parameters, residual and evaluation shared by joint single-run and global fits."""
 
     def __init__(self, runs: list[_Run], names: tuple[str, ...], bounds: dict, method: str,
-                 criterion: float):
+                 criterion: float, t0_window_s: float | None = None):
         self.runs = runs
+        self.t0_window_s = t0_window_s
         self.names = names
         self.bounds = bounds
         self.method = method
@@ -446,10 +447,12 @@ class _Problem:
             p.add(n, value=float(np.clip(theta0[n], lo, hi)), min=lo, max=hi)
         if self.method == "joint":
             for i, r in enumerate(self.runs):
-                span = r.t[-1] - r.t[0]
                 dt = float(np.median(np.diff(r.t)))
-                lim = max(5 * dt, 0.05 * span)
-                p.add(self.pname("t0_s", i), value=0.0, min=-lim, max=lim)
+                lim = self.t0_window_s if self.t0_window_s is not None else 2.0 * dt
+                if lim > 0:
+                    p.add(self.pname("t0_s", i), value=0.0, min=-lim, max=lim)
+                else:
+                    p.add(self.pname("t0_s", i), value=0.0, vary=False)
                 p.add(self.final_name(i), value=r.scale, min=0.5 * r.scale, max=2 * r.scale)
         return p
 
@@ -520,13 +523,35 @@ def _minimize(problem: _Problem, params, tol: float | None = None, max_nfev: int
 
 
 def _profile_chi2(problem: _Problem, best_params, theta: dict) -> float:
-    """Minimum chi2 at fixed shape parameters (nuisance parameters re-fitted)."""
+    """Minimum chi2 at fixed shape parameters (nuisance parameters re-fitted).
+
+    Two starts, the better kept: the best-fit nuisance values with T_lambda rescaled so that
+    the physical time to 80 % of the rise is unchanged (the direction the data pin down), and
+    the same with t0 = 0.
+    """
     q = _fix_shape(best_params, problem.names, theta)
     if not any(par.vary for par in q.values()):
         r = problem.residual(q)
         return float(r @ r)
-    _, res = _minimize(problem, q, max_nfev=400)
-    return float(res.chisqr)
+    if "T_lambda_s" in q and q["T_lambda_s"].vary and problem.names:
+        sur = problem.runs[0].surrogate
+        th_best = {n: float(best_params[n].value) for n in problem.names}
+        ratio = math.exp(sur.curve(th_best)[0] - sur.curve(theta)[0])
+        T = float(np.clip(best_params["T_lambda_s"].value * ratio, q["T_lambda_s"].min * 1.001,
+                          q["T_lambda_s"].max * 0.999))
+        q["T_lambda_s"].set(value=T)
+    best = math.inf
+    starts = [q]
+    t0_names = [n for n in q if n.startswith("t0_s") and q[n].vary]
+    if t0_names:
+        q2 = q.copy()
+        for n in t0_names:
+            q2[n].set(value=0.0)
+        starts.append(q2)
+    for st in starts:
+        _, res = _minimize(problem, st, max_nfev=400)
+        best = min(best, float(res.chisqr))
+    return best
 
 
 def _region_axes(problem: _Problem, best, stderr: dict, n: int, widen: dict) -> list:
@@ -547,37 +572,48 @@ def _region_axes(problem: _Problem, best, stderr: dict, n: int, widen: dict) -> 
     return axes
 
 
+def _region_eval(problem: _Problem, best, axes: list, scale: float, chi2_min: float,
+                 progress=None) -> Region:
+    from scipy.stats import chi2 as chi2dist
+
+    for r in problem.runs:
+        r.surrogate.prefetch(r.surrogate.nodes_between([a[0] for a in axes],
+                                                       [a[-1] for a in axes]))
+    shape = tuple(len(a) for a in reversed(axes))
+    chi2 = np.full(shape, np.nan)
+    for idx in np.ndindex(*shape):
+        th = {name: float(axes[d][idx[len(axes) - 1 - d]])
+              for d, name in enumerate(problem.names)}
+        try:
+            chi2[idx] = _profile_chi2(problem, best, th)
+        except (ValueError, RuntimeError):
+            chi2[idx] = np.nan
+        if progress is not None:
+            progress.update(1)
+    finite = np.isfinite(chi2)
+    cmin = min(chi2_min, float(np.nanmin(chi2))) if finite.any() else chi2_min
+    dchi2 = (chi2 - cmin) / scale
+    prob = chi2dist.cdf(dchi2, df=len(axes))
+    prob = np.where(np.isfinite(prob), prob, 1.0)
+    return Region(names=problem.names, axes=tuple(axes), chi2=chi2, dchi2=dchi2, prob=prob,
+                  best=tuple(float(best[nm].value) for nm in problem.names))
+
+
 def _region(problem: _Problem, best, stderr: dict, n: int, redchi: float, chi2_min: float,
             progress=None, max_widen: int = 3) -> Region:
-    """Profile grid; widened (up to ``max_widen`` times, x3 each) where the 95 % region
-    reaches the edge of the grid but not the parameter bounds."""  # noqa: D401
+    """Profile grid of the shape parameters.
+
+    Starts at +-3 stderr (log scale) around the best fit; widened (up to ``max_widen`` times,
+    x3 each) where the 95.4 % region reaches the grid edge but not the parameter bounds; then,
+    if the 99.7 % region spans fewer than 4 grid points on an axis, refined once onto it.
+    """
     from scipy.stats import chi2 as chi2dist
 
     widen = {nm: [1.0, 1.0] for nm in problem.names}
     scale = redchi if (redchi > 0 and math.isfinite(redchi)) else 1.0
     for attempt in range(max_widen + 1):
         axes = _region_axes(problem, best, stderr, n, widen)
-        for r in problem.runs:
-            r.surrogate.prefetch(r.surrogate.nodes_between([a[0] for a in axes],
-                                                           [a[-1] for a in axes]))
-        shape = tuple(len(a) for a in reversed(axes))
-        chi2 = np.full(shape, np.nan)
-        for idx in np.ndindex(*shape):
-            th = {name: float(axes[d][idx[len(axes) - 1 - d]])
-                  for d, name in enumerate(problem.names)}
-            try:
-                chi2[idx] = _profile_chi2(problem, best, th)
-            except (ValueError, RuntimeError):
-                chi2[idx] = np.nan
-            if progress is not None:
-                progress.update(1)
-        finite = np.isfinite(chi2)
-        cmin = min(chi2_min, float(np.nanmin(chi2))) if finite.any() else chi2_min
-        dchi2 = (chi2 - cmin) / scale
-        prob = chi2dist.cdf(dchi2, df=len(axes))
-        prob = np.where(np.isfinite(prob), prob, 1.0)
-        region = Region(names=problem.names, axes=tuple(axes), chi2=chi2, dchi2=dchi2,
-                        prob=prob, best=tuple(float(best[nm].value) for nm in problem.names))
+        region = _region_eval(problem, best, axes, scale, chi2_min, progress)
         if attempt == max_widen:
             break
         ext = region.extent(0.954)
@@ -595,6 +631,29 @@ def _region(problem: _Problem, best, stderr: dict, n: int, redchi: float, chi2_m
             break
         if progress is not None:
             progress.total += n ** len(axes)
+    # refinement
+    thr = float(chi2dist.ppf(0.997, df=len(problem.names)))
+    ext = region.extent(0.997)
+    new_axes, refine = [], False
+    for d, name in enumerate(problem.names):
+        a = np.asarray(region.axes[d])
+        dc = np.where(np.isfinite(region.dchi2), region.dchi2, np.inf)
+        prof = dc if len(problem.names) == 1 else (dc.min(axis=0) if d == 0 else dc.min(axis=1))
+        lo, hi = ext[name]
+        step = math.log(a[1] / a[0]) if a.size > 1 else 0.0
+        if int((prof <= thr).sum()) < 4 and np.isfinite(lo) and step > 1e-3:
+            lo_b, hi_b = problem.bounds[name]
+            lo = max(lo_b, lo * math.exp(-0.5 * step))
+            hi = min(hi_b, hi * math.exp(0.5 * step))
+            if hi > lo * (1 + 1e-6):
+                new_axes.append(np.geomspace(lo, hi, n))
+                refine = True
+                continue
+        new_axes.append(a)
+    if refine:
+        if progress is not None:
+            progress.total += n ** len(new_axes)
+        region = _region_eval(problem, best, new_axes, scale, chi2_min, progress)
     return region
 
 
@@ -691,7 +750,8 @@ def _failed(model, method, message, inputs, runs=None) -> FitResult:
 
 def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gamma_eq: float,
              conf: bool, inputs: dict, bounds: dict, region_n: int, start: Mapping | None,
-             progress: bool, _depth: int = 0) -> FitResult:
+             progress: bool, t0_window_s: float | None = None,
+             _depth: int = 0) -> FitResult:
     from dataclasses import replace
 
     import lmfit
@@ -702,7 +762,7 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
     names = runs[0].surrogate.names
     tried: list[str] = []
     try:
-        problem = _Problem(runs, names, bounds, method, criterion)
+        problem = _Problem(runs, names, bounds, method, criterion, t0_window_s)
         # ---- starting point: best of a few grid nodes (nuisance parameters fitted)
         cands = [dict(start)] if start else _start_candidates(names, bounds)
         for r in runs:
@@ -898,7 +958,7 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
             again = _run_fit(runs, model=model, method=method, criterion=criterion,
                              gamma_eq=gamma_eq, conf=conf, inputs=inputs, bounds=bounds,
                              region_n=region_n, start=th, progress=progress,
-                             _depth=_depth + 1)
+                             t0_window_s=t0_window_s, _depth=_depth + 1)
             if again.success and again.chisqr < res.chisqr:
                 return replace(again, message=again.message + f"; restarted from the profile "
                                f"grid's minimum {th} (chi2 {res.chisqr:.6g} -> "
@@ -1006,7 +1066,7 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
            sim_params: Mapping | None = None, conf: bool = True,
            bounds: Mapping | None = None, start: Mapping | None = None,
            region_n: int = 9, surrogate=None, cache_dir=None, where: str = "data",
-           progress: bool = False) -> FitResult:
+           progress: bool = False, t0_window_s: float | None = None) -> FitResult:
     r"""Fit the simulated l1(t) to one measured run.
 
     Parameters
@@ -1047,6 +1107,13 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
         Name of the input, for error messages.
     progress : bool
         Show a tqdm bar for the confidence region.
+    t0_window_s : float, optional
+        Bound of the T1-time offset, s: ``|t0| <= t0_window_s`` (``"joint"`` only). Default:
+        two frame intervals (the T1 instant of stage one is known to about one frame); 0 fixes
+        ``t0 = 0``. A wide window makes (t0, T_lambda, E_hat) nearly degenerate: on synthetic
+        DS data (1 % noise, 12 seeds) the 95 % profile intervals of E_hat covered the truth in
+        9/12 cases with a window of 5 % of the record, 11/12 with the default
+        (``docs/fitting.md``).
 
     Returns
     -------
@@ -1067,6 +1134,7 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
     run = _Run(t=t, y=y, sigma=sigma, scale=scale, unit=unit, d1_m=d1, w=w, surrogate=sur,
                n_dropped=n_drop, plateau=pl)
     inputs = {"gamma_eq": g, "d1_m": d1, "w": w, "l0": float(l0), "criterion": crit,
+              "t0_window_s": t0_window_s,
               "model": key, "method": method, "sim_params": dict(sim_params or {}),
               "bounds": dict(sur.bounds), "n_rows_dropped": n_drop,
               "plateau": {"value": pl.value, "stderr": pl.stderr, "is_flat": pl.is_flat,
@@ -1074,7 +1142,7 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
               "versions": _versions()}
     out = _run_fit([run], model=key, method=method, criterion=crit, gamma_eq=g, conf=conf,
                    inputs=inputs, bounds=sur.bounds, region_n=region_n, start=start,
-                   progress=progress)
+                   progress=progress, t0_window_s=t0_window_s)
     if not pl.is_flat:
         out = _add_note(out, f"the data's last {pl.n} points still drift by {100 * pl.drift:.2g}"
                         f" % of the final length: the plateau may not be reached")
@@ -1092,7 +1160,7 @@ def fit_global(tables: Sequence, *, ws: Sequence[float], gamma_eq: float,
                criterion: float = 0.99, sim_params: Mapping | None = None, conf: bool = True,
                bounds: Mapping | None = None, start: Mapping | None = None,
                region_n: int = 9, cache_dir=None, where: Sequence[str] | None = None,
-               progress: bool = False) -> FitResult:
+               progress: bool = False, t0_window_s: float | None = None) -> FitResult:
     r"""Fit several runs of one solution (different ``w = d2/d1``) with shared λ, μ̂ and Ê.
 
     Each run keeps its own T1 offset ``t0_s_<i>`` and final length ``l1_final_m_<i>``; the
@@ -1122,4 +1190,4 @@ def fit_global(tables: Sequence, *, ws: Sequence[float], gamma_eq: float,
               "runs": names, "versions": _versions()}
     return _run_fit(runs, model=key, method="joint", criterion=crit, gamma_eq=g, conf=conf,
                     inputs=inputs, bounds=runs[0].surrogate.bounds, region_n=region_n,
-                    start=start, progress=progress)
+                    start=start, progress=progress, t0_window_s=t0_window_s)

@@ -4,7 +4,8 @@ Accepted CSV columns
 --------------------
 ``t_s`` (s since the T1; negative before) and exactly one length column, in this order of
 preference: ``l1_m`` (m), ``l1_px`` (pixels; needs a scale, ``px_per_m``, from the option or the
-sidecar), ``l1_norm`` (l1 / final length). Optional: ``l1_err_m`` (m), ``ok`` (bool),
+sidecar), ``l1_norm`` (l1 / final length). Optional: ``l1_err_m`` (m; or ``l1_err_px`` with a
+scale), used as fit weights when every value is positive, ``ok`` (bool),
 ``frame``, ``flags``. Anything else is ignored; a table without ``t_s`` or a length column is an
 :class:`~pipeline.errors.InputError` that lists the columns found.
 
@@ -201,6 +202,11 @@ def validate_l1_table(df, *, where: str = "table", px_per_m: float | None = None
     out = pd.DataFrame({"t_s": t, length_out: l1})
     if "l1_err_m" in num and unit == "m":
         out["l1_err_m"] = num["l1_err_m"][keep]
+    elif "l1_err_px" in cols and unit == "m" and meta.get("px_per_m"):
+        e = pd.to_numeric(df["l1_err_px"], errors="coerce").to_numpy(dtype=float)[keep]
+        scale = float(px_per_m if px_per_m is not None else meta["px_per_m"])
+        if np.all(np.isfinite(e) & (e > 0)):
+            out["l1_err_m"] = e / scale
     for n in notes:
         warnings.warn(f"{where}: {n}", QualityWarning, stacklevel=2)
     return L1Input(table=out, unit=unit, source=where, meta=meta, n_rows=n_rows, n_nan=n_nan,

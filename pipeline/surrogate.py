@@ -64,9 +64,12 @@ _MEMORY: dict[tuple, NodeCurve] = {}
 
 
 def _default_s_grid() -> np.ndarray:
-    a = np.linspace(0.0, 4.0, 801)
+    # geometric near 0 (VF+ST has a fast initial transient at s ~ 1e-3), uniform through the
+    # rise, geometric in the tail
+    z = np.geomspace(1e-6, 0.05, 241)
+    a = np.linspace(0.05, 4.0, 791)[1:]
     b = np.geomspace(4.0, 2000.0, 500)[1:]
-    return np.concatenate([a, b])
+    return np.concatenate([[0.0], z, a, b])
 
 
 S_GRID = _default_s_grid()

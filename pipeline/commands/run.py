@@ -33,6 +33,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--l0", type=float, default=0.05,
                         help="initial new-film length of the simulation, units of d1 "
                         "(default 0.05)")
+    parser.add_argument("--fps", type=float, default=None,
+                        help="frame rate for video/frame input (default: the container's)")
+    parser.add_argument("--t1-frame", dest="t1_frame", type=int, default=None,
+                        help="frame of the T1 for video input (default: detected)")
     parser.add_argument("--px-per-m", dest="px_per_m", type=float, default=None,
                         help="scale for an l1_px column, pixels per metre")
     parser.add_argument("--criterion", type=float, default=0.99,
@@ -55,6 +59,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rtol", type=float, default=None)
     parser.add_argument("--eq-tol", dest="eq_tol", type=float, default=None)
     parser.add_argument("--t-max", dest="t_max", type=float, default=None)
+    parser.add_argument("--t0-window", dest="t0_window_s", type=float, default=None,
+                        help="bound |t0| of the fitted T1-time offset, s (default: two frame "
+                        "intervals; 0 fixes t0 = 0)")
     parser.add_argument("--no-conf", action="store_true",
                         help="skip conf_interval and the confidence region (faster)")
     parser.add_argument("--region-n", type=int, default=9, help="profile grid points per axis")
@@ -74,6 +81,7 @@ def _sim_params(args) -> dict:
 
 def _load(path, args, workdir):
     """-> (table DataFrame, meta dict, overlay png path or None, notes)."""
+    import logging
     import warnings
     from pathlib import Path
 
@@ -88,24 +96,28 @@ def _load(path, args, workdir):
         return inp.table, inp.meta, None, list(inp.notes)
     if p.is_dir() or p.suffix.lower() in VIDEO_SUFFIXES:
         try:
-            from .. import extract as extract_mod
+            from ..extract import extract
         except ImportError:
             raise InputError("video/frame input needs stage one (pipeline.extract), which is "
                              "not available in this installation", str(p),
                              "extract l1(t) to a CSV first, or update foamt1") from None
-        res = extract_mod.extract(str(p))
-        csv = Path(workdir) / f"{p.stem}_l1.csv"
-        if hasattr(res, "to_csv"):
-            res.to_csv(csv)
-        else:
-            from ..l1table import write_l1_csv
+        res = extract(str(p), None, fps=args.fps, d1_m=args.d1 if args.d1 else 0.04,
+                      t1_frame=args.t1_frame, progress=True)
+        csv = Path(workdir) / f"{p.stem or p.name}_l1.csv"
+        res.write(csv)
+        overlay = None
+        try:
+            from ..overlay import overlay_strip
 
-            write_l1_csv(res.table, csv, getattr(res, "meta", {}))
+            overlay = overlay_strip(str(p), res, Path(workdir) / f"{p.stem or p.name}_ov.png",
+                                    fps=args.fps)
+        except (ImportError, OSError, ValueError, InputError) as exc:
+            logging.getLogger("foamt1.run").warning("%s: no overlay (%s)", p, exc)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", QualityWarning)
             inp = read_l1_csv(csv, px_per_m=args.px_per_m)
-        overlay = getattr(res, "overlay_png", None)
-        return inp.table, inp.meta, overlay, list(inp.notes)
+        notes = list(inp.notes) + ([f"stage one: {res.message}"] if res.message else [])
+        return inp.table, inp.meta, overlay, notes
     if not p.exists():
         raise InputError("input not found", str(p), "check the path")
     raise InputError(f"unknown input type {p.suffix!r}", str(p),
@@ -179,7 +191,8 @@ def run(args: argparse.Namespace) -> int:
                 d1, w = _geometry(args, meta, str(path))
                 common = dict(gamma_eq=args.gamma_eq, d1_m=d1, w=w, l0=args.l0,
                               criterion=args.criterion, sim_params=sim_params,
-                              cache_dir=cache, where=str(path))
+                              cache_dir=cache, where=str(path),
+                              t0_window_s=args.t0_window_s)
                 res = fit_l1(table, model=args.model, method=args.method,
                              conf=not args.no_conf, region_n=args.region_n, progress=True,
                              **common)
@@ -219,7 +232,8 @@ def run(args: argparse.Namespace) -> int:
                                  l0=args.l0, model=args.model, criterion=args.criterion,
                                  sim_params=sim_params, conf=not args.no_conf,
                                  region_n=args.region_n, cache_dir=cache,
-                                 where=[n for n, *_ in loaded], progress=True)
+                                 where=[n for n, *_ in loaded], progress=True,
+                                 t0_window_s=args.t0_window_s)
                 write_report(res, tmp / "global", title="foamt1: global fit "
                              + ", ".join(n for n, *_ in loaded))
                 row.update(status="ok" if res.success else "fit failed", message=res.message,
