@@ -1,0 +1,276 @@
+"""``foamt1 table1``: replicate the paper's Table I on the bundled (SYNTHETIC) examples.
+
+Example
+-------
+``foamt1 table1 -o reports/table1``
+
+For each solution (``data/sds``, ``data/blg``) the whole pipeline runs FROM THE VIDEO: stage one
+extracts l1(t) (:mod:`pipeline.extract`; the T1 frame is found, the geometry comes from the
+calibration), then VF+ST is fitted (``--method``, default joint) and VF alone for the model
+comparison. The inputs a lab would know are the only ones used: gamma_eq and d1 from the
+paper's text, the criterion p of the paper (0.99 SDS, 0.85 BLG); the generating values in
+``generating_values.json`` are read only to judge the result.
+
+OUTDIR (written atomically) holds ``table1.csv``, ``table1.md``, ``table1.tex``, ``index.md``,
+``index.html`` and, per solution, the full fit report (``<SOL>/report.html`` …, from
+:func:`pipeline.report.write_report`), the stage-one table ``<SOL>/l1_extracted.csv`` (+ its
+``.json`` sidecar), the table actually fitted ``<SOL>/l1_fitted.csv``, and (index page) the
+extraction error against the synthetic truth.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+#: Solution -> sub-folder of the data directory.
+FOLDERS = {"SDS": "sds", "BLG": "blg"}
+
+
+def default_data_dir() -> Path:
+    """The repository's ``data/`` folder (next to the ``pipeline`` package)."""
+    return Path(__file__).resolve().parents[2] / "data"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("-o", "--outdir", required=True, help="output directory")
+    parser.add_argument("--data", default=None,
+                        help="folder holding sds/ and blg/ (default: the repository's data/)")
+    parser.add_argument("--solutions", default="SDS,BLG",
+                        help="comma list of solutions to run (default SDS,BLG)")
+    parser.add_argument("--input", dest="input_kind", default="video", choices=("video", "csv"),
+                        help="fit the video through stage one (default, as the issue asks) or "
+                        "the bundled CSV (quicker; for checking the fit alone)")
+    parser.add_argument("--method", default="joint", choices=("joint", "paper"),
+                        help="fit method (default joint)")
+    parser.add_argument("--no-conf", action="store_true",
+                        help="skip conf_interval and the confidence region (faster)")
+    parser.add_argument("--region-n", type=int, default=7, help="profile grid points per axis")
+    parser.add_argument("--cache-dir", default=".foamt1-cache",
+                        help="simulation cache (default .foamt1-cache; 'none' to disable)")
+
+
+def _read_json(path: Path) -> dict:
+    import json
+
+    from ..errors import InputError
+
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"cannot read {path.name} ({exc})", str(path),
+                         "regenerate the examples with `python data/make_examples.py`") from None
+
+
+def find_example(data_dir: Path, solution: str) -> dict:
+    """Locate one bundled example: ``{"dir", "video", "csv", "truth"}`` (paths, truth dict).
+
+    Raises
+    ------
+    InputError
+        If the folder, its ``generating_values.json`` or the files it names are missing.
+    """
+    from ..errors import InputError
+
+    if solution not in FOLDERS:
+        raise InputError(f"unknown solution {solution!r}", "--solutions",
+                         f"choose from {', '.join(FOLDERS)}")
+    d = Path(data_dir) / FOLDERS[solution]
+    gv = d / "generating_values.json"
+    if not gv.is_file():
+        raise InputError("example data not found (no generating_values.json)", str(d),
+                         "run `python data/make_examples.py` or pass --data")
+    truth = _read_json(gv)
+    video, csv = d / str(truth.get("video", "")), d / str(truth.get("csv", ""))
+    for p in (video, csv):
+        if not p.is_file():
+            raise InputError(f"{p.name} named in generating_values.json is missing", str(d),
+                             "run `python data/make_examples.py`")
+    return {"dir": d, "video": video, "csv": csv, "truth": truth}
+
+
+def _run_args(path: Path, gamma_eq: float, d1_m: float) -> argparse.Namespace:
+    """The options ``foamt1 run PATH --gamma-eq G --d1 D1`` would get (all defaults)."""
+    from . import run as run_cmd
+
+    p = argparse.ArgumentParser()
+    run_cmd.configure(p)
+    return p.parse_args([str(path), "--gamma-eq", repr(gamma_eq), "--d1", repr(d1_m),
+                         "-o", "unused"])
+
+
+def _load(path: Path, workdir: Path, gamma_eq: float, d1_m: float):
+    """(table, meta, overlay_png, notes, run options) via the loader of ``foamt1 run``, so a
+    video goes through exactly the stage one a user's video would."""
+    from .run import _load as run_load
+
+    ns = _run_args(path, gamma_eq, d1_m)
+    return (*run_load(str(path), ns, str(workdir)), ns)
+
+
+def extraction_error(table, truth_csv: Path) -> dict:
+    """Extracted l1 against the renderer's exact truth (synthetic data only).
+
+    Returns
+    -------
+    dict
+        ``n`` frames compared, ``rms_m``, ``max_abs_m`` (m) and ``rms_rel`` (fraction of the
+        final truth length); empty if the truth table is missing.
+    """
+    import numpy as np
+    import pandas as pd
+
+    if not truth_csv.is_file() or "frame" not in table.columns:
+        return {}
+    tr = pd.read_csv(truth_csv)
+    m = table[["frame", "l1_m"]].merge(tr[["frame", "l1_m"]], on="frame",
+                                        suffixes=("", "_truth"))
+    m = m[np.isfinite(m["l1_m"]) & np.isfinite(m["l1_m_truth"])]
+    if m.empty:
+        return {}
+    e = (m["l1_m"] - m["l1_m_truth"]).to_numpy()
+    lf = float(tr["l1_m"].dropna().iloc[-1])
+    return {"n": int(len(e)), "rms_m": float(np.sqrt(np.mean(e ** 2))),
+            "max_abs_m": float(np.max(np.abs(e))), "rms_rel": float(np.sqrt(np.mean(e ** 2)) / lf)}
+
+
+def run_solution(ex: dict, solution: str, *, input_kind: str, method: str, conf: bool,
+                 region_n: int, cache_dir, workdir: Path, progress: bool = True) -> dict:
+    """Stage one (video) or CSV -> vfst fit -> vf fit, for one bundled example.
+
+    Returns a dict with ``entry`` (:class:`pipeline.tables.Table1Entry`), ``table`` (the l1 table
+    fitted), ``overlay``, ``notes``, ``extraction`` (error vs truth), ``d1``, ``w``.
+    """
+    from simulator import units
+
+    from ..fit import fit_l1
+    from ..tables import Table1Entry
+    from .run import _geometry
+
+    paper = units.PAPER_TABLE_I[solution]
+    src = ex["video"] if input_kind == "video" else ex["csv"]
+    table, meta, overlay, notes, ns = _load(src, workdir, paper["gamma_eq"], paper["d1"])
+    d1, w = _geometry(ns, meta, str(src))
+    common = dict(gamma_eq=paper["gamma_eq"], d1_m=d1, w=w, criterion=paper["criterion"],
+                  cache_dir=cache_dir, where=str(src))
+    fit = fit_l1(table, model="vfst", method=method, conf=conf, region_n=region_n,
+                 progress=progress, **common)
+    fit_vf = fit_l1(table, model="vf", method=method, conf=False, **common)
+    truth_csv = Path(str(ex["video"]) + ".truth.csv")
+    # the stage-one table as written by the loader (with its frame column and sidecar)
+    stage1 = Path(workdir) / f"{src.stem or src.name}_l1.csv"
+    ext = {}
+    if input_kind == "video" and stage1.is_file():
+        import pandas as pd
+
+        ext = extraction_error(pd.read_csv(stage1), truth_csv)
+    return {"entry": Table1Entry(solution, fit, fit_vf, ex["truth"]), "table": table,
+            "overlay": overlay, "notes": notes, "extraction": ext, "d1": d1, "w": w,
+            "source": src, "stage1_csv": stage1 if stage1.is_file() else None}
+
+
+def index_markdown(table_md: str, runs: dict, failures: dict, *, input_kind: str) -> str:
+    """The landing page: links to the tables and per-solution reports, then the table page."""
+    kind = "videos (stage one ran first)" if input_kind == "video" else "CSV tables"
+    geo = "calibration" if input_kind == "video" else "sidecar"
+    lines = ["# foamt1: Table I replication (SYNTHETIC data)", "",
+             f"Input: the bundled {kind} in `data/`. Files: [table1.csv](table1.csv), "
+             "[table1.md](table1.md), [table1.tex](table1.tex).", ""]
+    for sol, r in runs.items():
+        ext = r["extraction"]
+        extra = ""
+        if ext:
+            extra = (f" — stage one vs truth over {ext['n']} frames: RMS "
+                     f"{ext['rms_m'] * 1e6:.1f} µm ({100 * ext['rms_rel']:.2f} % of the final "
+                     f"length), max {ext['max_abs_m'] * 1e6:.1f} µm")
+        s1 = (f"stage-one table [{sol}/l1_extracted.csv]({sol}/l1_extracted.csv), "
+              if r.get("stage1_csv") is not None else "")
+        lines.append(f"- {sol}: [report]({sol}/report.html) ([md]({sol}/report.md)), {s1}"
+                     f"fitted l1 table [{sol}/l1_fitted.csv]({sol}/l1_fitted.csv), "
+                     f"w = d2/d1 = {r['w']:.4g} from the {geo}"
+                     + extra)
+    for sol, msg in failures.items():
+        lines.append(f"- {sol}: FAILED — {msg}")
+    body = table_md.split("\n", 1)[1] if table_md.startswith("# ") else table_md
+    return "\n".join(lines) + "\n" + body
+
+
+def run(args: argparse.Namespace) -> int:
+    import logging
+    import tempfile
+    import traceback
+
+    from tqdm.auto import tqdm
+
+    from ..atomic import atomic_dir
+    from ..errors import InputError
+    from ..report import build_html, write_report
+    from ..tables import table1_latex, table1_markdown, table_one
+
+    log = logging.getLogger("foamt1.table1")
+    data_dir = Path(args.data) if args.data else default_data_dir()
+    sols = [s.strip().upper() for s in str(args.solutions).split(",") if s.strip()]
+    if not sols:
+        raise InputError("no solution given", "--solutions", "e.g. --solutions SDS,BLG")
+    examples = {s: find_example(data_dir, s) for s in sols}
+    cache = None if str(args.cache_dir).lower() == "none" else args.cache_dir
+    runs: dict = {}
+    failures: dict = {}
+    outdir = Path(args.outdir)
+    with tempfile.TemporaryDirectory() as work, atomic_dir(outdir) as tmp:
+        for sol in tqdm(sols, desc="Table I", unit="solution"):
+            try:
+                r = run_solution(examples[sol], sol, input_kind=args.input_kind,
+                                 method=args.method, conf=not args.no_conf,
+                                 region_n=args.region_n, cache_dir=cache, workdir=Path(work))
+            except InputError as exc:
+                failures[sol] = str(exc)
+                log.error("%s: %s", sol, exc)
+                continue
+            except Exception as exc:  # one failed solution never kills the table
+                failures[sol] = f"{type(exc).__name__}: {exc}"
+                log.error("%s failed:\n%s", sol, traceback.format_exc())
+                continue
+            fit = r["entry"].fit
+            if r["notes"]:
+                from dataclasses import replace
+
+                fit = replace(fit, notes=tuple(fit.notes) + tuple(r["notes"]))
+                r["entry"] = replace(r["entry"], fit=fit)
+            write_report(fit, tmp / sol, overlay_png=r["overlay"],
+                         title=f"foamt1: {sol} (SYNTHETIC example, {r['source'].name})",
+                         comparisons=[c for c in (r["entry"].fit_vf,) if c is not None])
+            r["table"].to_csv(tmp / sol / "l1_fitted.csv", index=False)
+            if r["stage1_csv"] is not None:
+                import shutil
+
+                shutil.copyfile(r["stage1_csv"], tmp / sol / "l1_extracted.csv")
+                side = r["stage1_csv"].with_suffix(".json")
+                if side.is_file():
+                    shutil.copyfile(side, tmp / sol / "l1_extracted.json")
+            runs[sol] = r
+        if runs:
+            df = table_one([r["entry"] for r in runs.values()])
+            df.to_csv(tmp / "table1.csv", float_format="%.10g")
+            md = table1_markdown(df, synthetic=True)
+            (tmp / "table1.md").write_text(md, encoding="utf-8")
+            (tmp / "table1.tex").write_text(table1_latex(df, synthetic=True), encoding="utf-8")
+        else:
+            md = "# Table I, replicated\n\nEvery solution failed.\n"
+        page = index_markdown(md, runs, failures, input_kind=args.input_kind)
+        (tmp / "index.md").write_text(page, encoding="utf-8")
+        (tmp / "index.html").write_text(_links_html(build_html(page, {})), encoding="utf-8")
+    if not runs:
+        raise InputError("every solution failed: " + "; ".join(f"{k}: {v}"
+                                                             for k, v in failures.items()),
+                         str(data_dir))
+    bad = len(failures) + sum(not r["entry"].fit.success for r in runs.values())
+    return 0 if bad == 0 else 1
+
+
+def _links_html(page: str) -> str:
+    """Turn the Markdown links ``[text](target)`` that :func:`build_html` escaped into anchors."""
+    import re
+
+    return re.sub(r"\[([^\]]+)\]\(([^)\s]+)\)", r'<a href="\2">\1</a>', page)
+
