@@ -1,0 +1,76 @@
+"""`foamt1 demo`: the link page to everything generated (the Table I step itself is tested in
+test_table1_cli.py and measured in benchmarks/bench_pipeline.py)."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+
+from pipeline.commands import demo
+
+
+def _page(path, text="x"):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+
+
+def test_collect_pages_finds_every_page(tmp_path):
+    _page(tmp_path / "table1" / "index.html")
+    _page(tmp_path / "table1" / "SDS" / "report.html")
+    _page(tmp_path / "table1" / "BLG" / "report.html")
+    _page(tmp_path / "identifiability" / "index.html")
+    _page(tmp_path / "figures" / "index.md")           # only Markdown: still linked
+    _page(tmp_path / "empty" / "notes.txt")             # no page: not linked
+    _page(tmp_path / ".table1.tmp-123" / "index.html")  # an atomic-write leftover: skipped
+    _page(tmp_path / "index.html")                      # the link page itself: not listed
+    pages = demo.collect_pages(tmp_path)
+    links = [p for p, _ in pages]
+    assert links == ["figures/index.md", "identifiability/index.html", "table1/index.html",
+                     "table1/BLG/report.html", "table1/SDS/report.html"]
+    titles = dict(pages)
+    assert titles["table1/index.html"].startswith("Table I replication")
+    assert titles["table1/SDS/report.html"].endswith(": SDS")
+
+
+def test_demo_writes_link_page_after_table1(tmp_path, monkeypatch):
+    calls = []
+
+    def fake_table1_run(ns):
+        calls.append(ns)
+        _page(tmp_path / "out" / "table1" / "index.html")
+        _page(tmp_path / "out" / "table1" / "SDS" / "report.html")
+        return 0
+
+    monkeypatch.setattr("pipeline.commands.table1.run", fake_table1_run)
+    _page(tmp_path / "out" / "identifiability" / "index.html")
+    ns = argparse.Namespace(outdir=str(tmp_path / "out"), data=None, cache_dir="none",
+                            no_conf=False)
+    assert demo.run(ns) == 0
+    assert len(calls) == 1
+    assert calls[0].outdir == str(tmp_path / "out" / "table1")
+    assert calls[0].input_kind == "video" and calls[0].solutions == "SDS,BLG"
+    md = (tmp_path / "out" / "index.md").read_text()
+    assert "SYNTHETIC" in md
+    assert "(table1/index.html)" in md and "(identifiability/index.html)" in md
+    assert "(table1/SDS/report.html)" in md
+    assert "total:" in md
+    html = (tmp_path / "out" / "index.html").read_text()
+    assert '<a href="table1/SDS/report.html">' in html
+    assert html.count("<a href=") == 3
+
+
+def test_demo_failure_in_table1_leaves_previous_index(tmp_path, monkeypatch):
+    from pipeline.errors import InputError
+
+    _page(tmp_path / "out" / "index.md", "previous")
+
+    def boom(ns):
+        raise InputError("example data not found", "data/", "run make_examples.py")
+
+    monkeypatch.setattr("pipeline.commands.table1.run", boom)
+    ns = argparse.Namespace(outdir=str(tmp_path / "out"), data=None, cache_dir="none",
+                            no_conf=False)
+    with pytest.raises(InputError):
+        demo.run(ns)
+    assert (tmp_path / "out" / "index.md").read_text() == "previous"
