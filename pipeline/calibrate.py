@@ -374,39 +374,68 @@ def _rect_score(P: np.ndarray) -> float:
 
 
 def refine_pin(frame: np.ndarray, centre, radius: float) -> tuple[np.ndarray, float]:
-    """Sub-pixel pin centre and radius from the grey-level area of the disc.
+    """Sub-pixel pin centre and radius from the disc's edge.
 
-    The disc contrast is normalised (inside level -> 1, surrounding ring -> 0), thin films
-    attached to the pin are removed by a grey-level opening with a disc smaller than the pin,
-    and the centre is the first moment of what remains.
+    The disc contrast is normalised (inside level -> 1, surrounding ring -> 0); along 90 rays
+    from the current centre the edge is where the normalised level crosses 1/2 (linear
+    interpolation between samples 0.25 px apart). A circle is fitted to the edge points by
+    least squares, dropping the rays that run along an attached film (edge too far out, more
+    than 3 robust sigmas) — so films ending on the pin do not pull the centre. Two rounds.
     """
-    import cv2
-
     h, w = frame.shape[:2]
-    cx, cy = float(centre[0]), float(centre[1])
-    R = int(math.ceil(2.2 * radius + 3))
-    x0, x1 = max(int(cx) - R, 0), min(int(cx) + R + 1, w)
-    y0, y1 = max(int(cy) - R, 0), min(int(cy) + R + 1, h)
-    roi = frame[y0:y1, x0:x1].astype(np.float32)
-    yy, xx = np.mgrid[y0:y1, x0:x1]
-    d = np.hypot(xx - cx, yy - cy)
-    inside = d < 0.5 * radius
-    ring = (d > 1.5 * radius + 2) & (d < 2.1 * radius + 3)
-    if inside.sum() < 3 or ring.sum() < 8:
-        return np.array([cx, cy]), float(radius)
-    lv, bv = float(np.median(roi[inside])), float(np.median(roi[ring]))
-    if abs(lv - bv) < 1e-6:
-        return np.array([cx, cy]), float(radius)
-    cov = np.clip((roi - bv) / (lv - bv), 0.0, 1.0)
-    k = max(3, int(round(1.0 * radius)) | 1)
-    ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
-    cov = cv2.morphologyEx(cov, cv2.MORPH_OPEN, ker)
-    cov[d > 1.5 * radius + 2] = 0.0
-    m = float(cov.sum())
-    if m <= 1:
-        return np.array([cx, cy]), float(radius)
-    c = np.array([(cov * xx).sum() / m, (cov * yy).sum() / m])
-    return c, float(math.sqrt(m / math.pi))
+    c = np.array([float(centre[0]), float(centre[1])])
+    r = float(radius)
+    img = np.asarray(frame, dtype=np.float32)
+    th = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    dirs = np.c_[np.cos(th), np.sin(th)]
+    for _ in range(2):
+        R = int(math.ceil(2.2 * r + 4))
+        x0, x1 = max(int(c[0]) - R, 0), min(int(c[0]) + R + 1, w)
+        y0, y1 = max(int(c[1]) - R, 0), min(int(c[1]) + R + 1, h)
+        if x1 - x0 < 5 or y1 - y0 < 5:
+            break
+        roi = img[y0:y1, x0:x1]
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        d = np.hypot(xx - c[0], yy - c[1])
+        inside = d < 0.5 * r
+        ring = (d > 1.5 * r + 2) & (d < 2.1 * r + 3)
+        if inside.sum() < 3 or ring.sum() < 8:
+            break
+        lv, bv = float(np.median(roi[inside])), float(np.median(roi[ring]))
+        if abs(lv - bv) < 1e-6:
+            break
+        rad = np.arange(0.3 * r, 1.8 * r + 2, 0.25)
+        X = c[0] + dirs[:, 0:1] * rad[None, :] - x0
+        Y = c[1] + dirs[:, 1:2] * rad[None, :] - y0
+        from .detect import _bilinear
+
+        v = (_bilinear(roi, X, Y) - bv) / (lv - bv)
+        below = v < 0.5
+        first = np.argmax(below, axis=1)
+        okr = below.any(axis=1) & (first > 0)
+        if okr.sum() < 12:
+            break
+        i = first[okr]
+        rows = np.nonzero(okr)[0]
+        v0, v1 = v[rows, i - 1], v[rows, i]
+        frac = (v0 - 0.5) / np.where(v0 - v1 > 1e-9, v0 - v1, 1.0)
+        re = rad[i - 1] + frac * (rad[i] - rad[i - 1])
+        pts = c + dirs[rows] * re[:, None]
+        keep = np.ones(len(pts), bool)
+        for _ in range(3):
+            q = pts[keep]
+            A = np.c_[2 * q, np.ones(len(q))]
+            sol, *_ = np.linalg.lstsq(A, (q ** 2).sum(axis=1), rcond=None)
+            cc = sol[:2]
+            rr = math.sqrt(max(sol[2] + cc @ cc, 0.0))
+            res = np.hypot(*(pts - cc).T) - rr
+            mad = 1.4826 * float(np.median(np.abs(res[keep]))) + 1e-3
+            new = np.abs(res) < 3 * mad
+            if new.sum() < 12 or np.array_equal(new, keep):
+                break
+            keep = new
+        c, r = cc, rr
+    return c, float(r)
 
 
 def track_pins(frame: np.ndarray, pins_px, radius_px: float, *, n_iter: int = 2) -> np.ndarray:

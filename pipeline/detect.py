@@ -37,6 +37,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 LATERAL = ("left-bottom", "left-top", "right-bottom", "right-top")
+#: polynomial coefficients per film piece (up to cubic)
+NC = 4
 #: vertex index of each lateral film: after the T1 (0 = left, 1 = right) and before (0 =
 #: bottom, 1 = top)
 _POST_V = (0, 0, 1, 1)
@@ -84,21 +86,21 @@ class Appearance:
     @property
     def a_min(self) -> float:
         """Junction core excluded from the fits (px)."""
-        return max(3.0 * self.width_px + 2.0, 5.0)
+        return max(1.2 * self.width_px + 4.0, 5.0)
 
 
 @dataclass(frozen=True)
 class BranchFit:
-    """A film piece fitted near a vertex: :math:`b(a) = c_0 + c_1 a + c_2 a^2` in the frame
-    (origin, t, n = t turned +90 degrees), lengths in px.
+    """A film piece fitted near a vertex: :math:`b(a) = \\sum_k c_k a^k` (degree 1 to 3, the
+    lowest the data do not reject) in the frame (origin, t, n = t turned +90 degrees), px.
 
     Attributes
     ----------
     origin, t : (2,) arrays
         Frame origin (px) and unit tangent.
-    coef : (3,) array
-        Polynomial coefficients (c2 = 0 for a straight fit).
-    cov : (3, 3) array
+    coef : (4,) array
+        Polynomial coefficients (zeros above the fitted degree).
+    cov : (4, 4) array
         Their covariance (px^2 ...).
     a_lo, a_hi : float
         Fitted range along the film (px).
@@ -133,13 +135,14 @@ class BranchFit:
 
     def b_at(self, a):
         c = self.coef
-        return c[0] + c[1] * a + c[2] * a * a
+        return c[0] + a * (c[1] + a * (c[2] + a * c[3]))
 
     def slope_at(self, a):
-        return self.coef[1] + 2.0 * self.coef[2] * a
+        c = self.coef
+        return c[1] + a * (2.0 * c[2] + 3.0 * a * c[3])
 
     def var_at(self, a: float) -> float:
-        v = np.array([1.0, a, a * a])
+        v = a ** np.arange(NC, dtype=float)
         return float(v @ self.cov @ v)
 
     def points(self, a) -> np.ndarray:
@@ -465,7 +468,7 @@ def _fit_piece(ridge, x0, y0, origin, t, pred, a_lo, a_hi, band, app, exclude=()
     n = np.array([-t[1], t[0]])
     A = np.arange(a_lo, a_hi + 1e-9, 1.0)
     Bo = np.arange(-band, band + 1e-9, 0.5)
-    bp = pred[0] + pred[1] * A + pred[2] * A * A
+    bp = np.polyval(np.asarray(pred, float)[::-1], A)
     ox, oy = origin[0] - x0, origin[1] - y0
     cx = ox + A * t[0] + bp * n[0]
     cy = oy + A * t[1] + bp * n[1]
@@ -475,7 +478,7 @@ def _fit_piece(ridge, x0, y0, origin, t, pred, a_lo, a_hi, band, app, exclude=()
                   borderValue=float(app.base))
     v = v - np.float32(app.base)
     h, w = ridge.shape
-    inside = (cx >= 0) & (cx <= w - 1) & (cy >= 0) & (cy <= h - 1)
+    inside = ((cx >= band) & (cx <= w - 1 - band) & (cy >= band) & (cy <= h - 1 - band))
     cs = np.cumsum(np.vstack([np.zeros((1, v.shape[1]), v.dtype), v]), axis=0)
     k = min(2, (len(A) - 1) // 2)
     lo = np.clip(np.arange(len(A)) - k, 0, len(A))
@@ -490,11 +493,12 @@ def _fit_piece(ridge, x0, y0, origin, t, pred, a_lo, a_hi, band, app, exclude=()
     else:
         j = np.argmax(vs, axis=1)
         peak = vs[rows, j]
-    good = inside & (peak > (app.threshold - app.base))
+    usable = inside.copy()
     for q, rr in exclude:
-        good &= (cx + x0 - q[0]) ** 2 + (cy + y0 - q[1]) ** 2 > rr * rr
-    if good.sum() < 4:
-        return None
+        usable &= (cx + x0 - q[0]) ** 2 + (cy + y0 - q[1]) ** 2 > rr * rr
+    good = usable & (peak > (app.threshold - app.base))
+    if good.sum() < max(4, 0.5 * usable.sum()):
+        return None  # the film does not run through most of the window: not this film
     # local background of each row from the samples beyond the film (5-row averages)
     dist = np.abs(Bo[None, :] - Bo[j][:, None])
     outer = dist > hw + 1.5
@@ -520,42 +524,70 @@ def _fit_piece(ridge, x0, y0, origin, t, pred, a_lo, a_hi, band, app, exclude=()
     Bc = bp[good][ok] + cen
     amp = peak[good][ok]
     span = float(Ag[-1] - Ag[0])
-    deg = 2 if (len(Ag) >= 8 and span >= 8.0) else 1
-    Xm = np.vander(Ag, deg + 1, increasing=True)
-    XtW = Xm.T * W
-    M = XtW @ Xm
-    try:
-        Minv = np.linalg.inv(M)
-    except np.linalg.LinAlgError:
-        return None
-    c = Minv @ (XtW @ Bc)
-    res = Bc - Xm @ c
-    mad = 1.4826 * float(np.median(np.abs(res)))
-    keep = np.abs(res) <= max(3.0 * mad, 0.05)
-    if keep.sum() < len(res) and keep.sum() >= deg + 3:
-        Ag, Bc, W, amp, var = Ag[keep], Bc[keep], W[keep], amp[keep], var[keep]
-        Xm = Xm[keep]
-        XtW = Xm.T * W
-        M = XtW @ Xm
+    max_deg = 3 if (len(Ag) >= 16 and span >= 15.0) else 2 if (len(Ag) >= 8 and span >= 8.0) \
+        else 1
+    # polynomial in a/scale for conditioning; coefficients converted back below
+    sc = max(span, 1.0)
+
+    def wls(deg, sel):
+        Xm = np.vander(Ag[sel] / sc, deg + 1, increasing=True)
+        XtW = Xm.T * W[sel]
         try:
-            Minv = np.linalg.inv(M)
+            Minv = np.linalg.inv(XtW @ Xm)
         except np.linalg.LinAlgError:
             return None
-        c = Minv @ (XtW @ Bc)
-        res = Bc - Xm @ c
-    dof = len(Ag) - (deg + 1)
-    if dof < 1:
+        c = Minv @ (XtW @ Bc[sel])
+        res = Bc[sel] - Xm @ c
+        return c, Minv, res
+
+    sel = np.ones(len(Ag), bool)
+    fit = wls(max_deg, sel)
+    if fit is None:
         return None
-    s0 = float((W * res * res).sum() / dof)
-    coef = np.zeros(3)
-    coef[:deg + 1] = c
-    C3 = np.zeros((3, 3))
-    C3[:deg + 1, :deg + 1] = s0 * Minv
-    return BranchFit(origin=np.asarray(origin, float), t=np.asarray(t, float), coef=coef,
+    res = fit[2]
+    mad = 1.4826 * float(np.median(np.abs(res)))
+    keep = np.abs(res) <= max(3.0 * mad, 0.05)
+    if keep.sum() >= max_deg + 3:
+        sel = keep
+    # lowest degree the data do not reject (F-test at ~1 %), from 1 up to max_deg
+    best = None
+    for deg in range(1, max_deg + 1):
+        f = wls(deg, sel)
+        if f is None:
+            continue
+        rss = float((W[sel] * f[2] ** 2).sum())
+        dof = int(sel.sum()) - (deg + 1)
+        if dof < 1:
+            break
+        if best is not None:
+            F = (best[3] - rss) / max(rss / dof, 1e-300)
+            if F < 7.0:
+                break
+        best = (deg, f, dof, rss)
+    if best is None:
+        return None
+    deg, (c, Minv, res), dof, rss = best
+    s0 = rss / dof
+    # rows are correlated (image blur, pre-smoothing, bilinear sampling): inflate the variance
+    # by 1 + 2 sum_k rho_k over lags 1..4 (positive rho_k only)
+    if len(res) > 8:
+        r0 = float(res @ res)
+        infl = 1.0
+        for lag in range(1, 5):
+            rho = float(res[lag:] @ res[:-lag]) / r0 if r0 > 0 else 0.0
+            infl += 2.0 * max(rho, 0.0)
+        s0 *= infl
+    D = np.diag(sc ** -np.arange(deg + 1, dtype=float))
+    coef = np.zeros(NC)
+    coef[:deg + 1] = D @ c
+    C3 = np.zeros((NC, NC))
+    C3[:deg + 1, :deg + 1] = s0 * (D @ Minv @ D)
+    Ag, W, amp, var = Ag[sel], W[sel], amp[sel], var[sel]
+    return BranchFit(origin=np.array(origin, float), t=np.array(t, float), coef=coef,
                      cov=C3, a_lo=float(Ag[0]), a_hi=float(Ag[-1]), n_bins=int(len(Ag)),
                      width_px=float(math.sqrt(12.0 * max(float(var.mean()), 0.0))),
                      amplitude=float(amp.mean()) + app.base,
-                     rms_px=float(math.sqrt((W * res * res).sum() / W.sum())))
+                     rms_px=float(math.sqrt(rss / W.sum())))
 
 
 def _solve_vertex(fits, x0, floor_var=1e-4):
@@ -564,19 +596,18 @@ def _solve_vertex(fits, x0, floor_var=1e-4):
     if len(fits) < 2:
         return None, None
     x, y = float(x0[0]), float(x0[1])
-    pars = [(f.origin[0], f.origin[1], f.t[0], f.t[1], f.coef[0], f.coef[1], f.coef[2],
-             f.cov) for f in fits]
+    pars = [(f.origin[0], f.origin[1], f.t[0], f.t[1], f.coef, f.cov) for f in fits]
     for _ in range(10):
         s11 = s12 = s22 = g1 = g2 = 0.0
-        for ox, oy, tx, ty, c0, c1, c2, C in pars:
+        for ox, oy, tx, ty, c, C in pars:
             dx, dy = x - ox, y - oy
             a = dx * tx + dy * ty
             b = -dx * ty + dy * tx
-            r = b - (c0 + c1 * a + c2 * a * a)
-            sl = c1 + 2.0 * c2 * a
+            r = b - (c[0] + a * (c[1] + a * (c[2] + a * c[3])))
+            sl = c[1] + a * (2.0 * c[2] + 3.0 * a * c[3])
             jx, jy = -ty - sl * tx, tx - sl * ty
-            var = (C[0, 0] + 2 * a * C[0, 1] + a * a * (C[1, 1] + 2 * C[0, 2])
-                   + 2 * a ** 3 * C[1, 2] + a ** 4 * C[2, 2])
+            v = a ** np.arange(NC, dtype=float)
+            var = float(v @ C @ v)
             wgt = 1.0 / (max(var, 0.0) + floor_var)
             s11 += wgt * jx * jx
             s12 += wgt * jx * jy
@@ -788,7 +819,8 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         _, a_hi = _window(app, cal, k, v, tang[k], frame.shape)
         pts.append(v + tang[k] * (a_hi + tol))
     P = np.array(pts)
-    m = tol + 2.0
+    # generous margin: the films may have turned since the prediction
+    m = tol + 2.0 + 0.35 * max(25.0, 15.0 * app.width_px)
     x0 = int(max(math.floor(P[:, 0].min() - m), 0))
     y0 = int(max(math.floor(P[:, 1].min() - m), 0))
     x1 = int(min(math.ceil(P[:, 0].max() + m) + 1, w))
@@ -842,6 +874,10 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
             return Detection(phase="none", flags=("no_vertex",), branches=tuple(fits) + (None,))
         if new_phase != phase and len(schedule) < 8:
             schedule = schedule[:it + 1] + ["wide", "narrow", "narrow"]
+        elif (wide and len(schedule) < 8
+              and np.max(np.linalg.norm(Vn - V, axis=1)) > 0.5 * band):
+            # the vertices moved far from the prediction: search again around the new place
+            schedule = schedule[:it + 1] + ["wide"] + schedule[it + 1:]
         phase, V = new_phase, Vn
         vidx = _POST_V if phase == "post" else _PRE_V
         # central film between the vertices (new film after the T1, old film before)

@@ -1,0 +1,115 @@
+"""Pins, scale and device frame (SYNTHETIC frames with exact truth)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pipeline import calibrate as cal
+from pipeline import synthetic as sy
+from pipeline.errors import InputError
+
+W = math.sqrt(3.0)
+
+
+def _frame(look="backlit", **kw):
+    truth, fr = sy.render_frames(sy.demo_shapes(), [0.3], fps=100, look=look, **kw)
+    return fr[0], truth.attrs
+
+
+@pytest.mark.parametrize("look", ["backlit", "reflected", "blurred"])
+def test_pins_found_subpixel_and_ordered(look):
+    img, meta = _frame(look, width_px=480, noise=0.005)
+    pins, r = cal.detect_pins(img)
+    truth = np.array(meta["pins_px"])
+    assert np.max(np.linalg.norm(pins - truth, axis=1)) < 0.15
+    r_true = sy.LOOKS[look].pin_radius_d1 * meta["px_per_d1"]
+    assert r == pytest.approx(r_true, rel=0.05)
+
+
+def test_order_pins_is_permutation_invariant_and_fixed_side():
+    P = np.array([[100.0, 300], [100, 100], [446, 300], [446, 100]])  # LB LT RB RT (image)
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        np.testing.assert_array_equal(cal.order_pins(P[rng.permutation(4)]), P)
+    right = cal.order_pins(P, fixed_side="right")
+    # fixed pair on the right: its "bottom" is the image-top pin (device turned by 180 deg)
+    np.testing.assert_array_equal(right, P[[3, 2, 1, 0]])
+
+
+def test_similarity_frame_maps_pins_exactly():
+    th = math.radians(7.0)
+    R = np.array([[math.cos(th), math.sin(th)], [-math.sin(th), math.cos(th)]])
+    dev = np.array([[0, -0.5], [0, 0.5], [W, -0.5], [W, 0.5]])  # units of d1, y up
+    px = (dev * [1, -1]) @ R.T * 200 + [300, 240]
+    c = cal.calibration_from_pins(px, 0.04, mode="similarity")
+    np.testing.assert_allclose(c.pins_m(), dev * 0.04, atol=1e-12)
+    assert c.w == pytest.approx(W, rel=1e-12)
+    assert c.px_per_m == pytest.approx(200 / 0.04, rel=1e-12)
+    np.testing.assert_allclose(c.to_image(c.to_device(px)), px, atol=1e-9)
+
+
+@pytest.mark.parametrize("pers,rot", [(0.03, 3.0), (0.06, -5.0)])
+def test_homography_recovers_w_and_lengths_under_perspective(pers, rot):
+    img, meta = _frame(width_px=640, rotation_deg=rot, perspective=pers, noise=0.005)
+    pins, r = cal.detect_pins(img)
+    c = cal.calibration_from_pins(pins, 0.04, image_shape=img.shape, pin_radius_px=r)
+    assert c.mode == "homography"
+    assert c.w == pytest.approx(W, rel=3e-3)
+    sim = cal.calibration_from_pins(pins, 0.04, mode="similarity")
+    # a length across the device: the homography is right where the similarity is not
+    H = np.array(meta["homography_d1_to_px"])
+    a, b = sy.apply_homography(H, np.array([[-0.6, -0.3], [0.7, 0.35]]))
+    true_len = math.hypot(1.3, 0.65) * 0.04
+    got = np.linalg.norm(np.diff(c.to_device(np.array([a, b])), axis=0))
+    assert got == pytest.approx(true_len, rel=3e-3)
+    err_sim = abs(np.linalg.norm(np.diff(sim.to_device(np.array([a, b])), axis=0)) - true_len)
+    assert abs(got - true_len) < err_sim
+
+
+def test_rectangle_aspect_exact_for_projected_rectangle():
+    # a 1.9 x 1 rectangle seen by a pinhole camera (f = 800 px), tilted 20 degrees about an
+    # axis oblique to its sides (both vanishing points finite, so f is observable)
+    f, c = 800.0, np.array([319.5, 239.5])
+    rect = np.array([[0, -0.5, 0], [0, 0.5, 0], [1.9, -0.5, 0], [1.9, 0.5, 0]])
+    a = math.radians(20)
+    u = np.array([1.0, 1.0, 0.0]) / math.sqrt(2.0)
+    K = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
+    Rx = np.eye(3) + math.sin(a) * K + (1 - math.cos(a)) * K @ K
+    X = (rect - [0.95, 0, 0]) @ Rx.T + [0, 0, 4.0]
+    px = f * X[:, :2] / X[:, 2:3] + c
+    assert cal._rectangle_aspect(px, (480, 640)) == pytest.approx(1.9, rel=1e-9)
+
+
+def test_save_load_roundtrip(tmp_path):
+    img, _ = _frame()
+    c = cal.calibrate_frame(img, 0.05)
+    p = c.save(tmp_path / "cal.json")
+    d = cal.load_calibration(p)
+    np.testing.assert_allclose(d.H, c.H)
+    np.testing.assert_allclose(d.pins_px, c.pins_px)
+    assert (d.d1_m, d.mode) == (0.05, c.mode) and d.w == pytest.approx(c.w)
+    with pytest.raises(InputError, match="not found"):
+        cal.load_calibration(tmp_path / "nope.json")
+    (tmp_path / "x.json").write_text('{"format": "other"}')
+    with pytest.raises(InputError, match="not a foamt1 calibration"):
+        cal.load_calibration(tmp_path / "x.json")
+
+
+def test_no_pins_suggests_scale():
+    blank = np.full((240, 320), 180, np.uint8)
+    with pytest.raises(InputError) as e:
+        cal.detect_pins(blank, where="clip.avi frame 0")
+    assert "--scale" in str(e.value) and "clip.avi frame 0" in str(e.value)
+
+
+def test_scale_calibration():
+    c = cal.calibration_from_scale(5000.0, 0.04, d2_m=0.07, rotation_deg=90.0)
+    # device x axis points up in the image
+    np.testing.assert_allclose(c.to_device(np.array([[0.0, 0.0], [0.0, -50.0]])),
+                               [[0, 0], [0.01, 0]], atol=1e-12)
+    assert c.w == pytest.approx(1.75) and not c.has_pins
+    with pytest.raises(InputError, match="scale"):
+        cal.calibration_from_scale(-1.0)

@@ -1,0 +1,125 @@
+"""Per-frame detection on SYNTHETIC frames with exact truth (straight and curved films)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pipeline import calibrate as cal
+from pipeline import detect as de
+from pipeline import synthetic as sy
+
+
+def _setup(shape, times, **kw):
+    truth, fr = sy.render_frames(shape, times, fps=100, **kw)
+    c = cal.calibrate_frame(fr[-1], 0.04)
+    app = de.estimate_appearance(fr[-1], c)
+    return truth, fr, c, app
+
+
+def _track(fr, c, app):
+    out, prior, before = [], None, None
+    for img in fr:
+        d = de.detect_frame(img, c, app, prior, before)
+        out.append(d)
+        before, prior = (prior, d) if d.found else (None, None)
+    return out
+
+
+def _straight(w=1.9):
+    """DS-like straight films: l1 grows, lateral films straight to the pins."""
+    pins = np.array([[-w / 2, -0.5], [-w / 2, 0.5], [w / 2, -0.5], [w / 2, 0.5]])
+
+    def shape(t):
+        L = 0.1 + 0.9 * t
+        vl, vr = np.array([-L / 2, 0.013]), np.array([L / 2, -0.011])
+        return [np.array([vl, vr])] + [np.array([v, p]) for v, p in
+                                       ((vl, pins[0]), (vl, pins[1]), (vr, pins[2]),
+                                        (vr, pins[3]))]
+    return shape
+
+
+@pytest.mark.parametrize("look", ["backlit", "reflected"])
+def test_straight_films_vertices_subpixel(look):
+    times = np.linspace(0.0, 1.0, 6)
+    truth, fr, c, app = _setup(_straight(), times, look=look, width_px=400, noise=0.004)
+    assert app.dark_films == (look == "backlit")
+    dets = _track(fr, c, app)
+    for d, (_, r) in zip(dets, truth.iterrows(), strict=True):
+        assert d.phase == "post" and d.ok, d.flags
+        np.testing.assert_allclose(d.vertices, [[r.xl_px, r.yl_px], [r.xr_px, r.yr_px]],
+                                   atol=0.15)
+        assert d.l1_px == pytest.approx(r.l1_px, abs=0.15)
+        assert d.l1_arc_px == pytest.approx(r.l1_arc_px, abs=0.3)
+
+
+def test_curved_lateral_films():
+    """Circular-arc lateral films (not straight): vertices still sub-pixel."""
+    times = np.array([0.01, 0.04, 0.1, 0.3])
+    truth, fr, c, app = _setup(sy.demo_shapes(bow=0.1), times, width_px=480, noise=0.004)
+    dets = _track(fr, c, app)
+    err = np.array([d.l1_px - r.l1_px for d, (_, r) in zip(dets, truth.iterrows(),
+                                                           strict=True)])
+    assert np.max(np.abs(err)) < 0.3
+    # the fits see the curvature: quadratic or cubic term used on the bowed films
+    assert any(abs(f.coef[2]) > 1e-4 for f in dets[0].branches[:4])
+
+
+def test_error_estimate_is_honest():
+    """|error| / l1_err_px is O(1) (not 10x optimistic) on a noisy look."""
+    times = np.linspace(0.05, 0.4, 8)
+    truth, fr, c, app = _setup(sy.demo_shapes(), times, look="noisy", width_px=480, seed=3)
+    dets = _track(fr, c, app)
+    z = np.array([(d.l1_px - r.l1_px) / d.l1_err_px
+                  for d, (_, r) in zip(dets, truth.iterrows(), strict=True)])
+    assert np.all(np.isfinite(z))
+    assert np.sqrt(np.mean(z ** 2)) < 4.0
+
+
+def test_pre_t1_phase_and_signed_length():
+    shape = sy.demo_shapes()
+    truth, fr = sy.render_frames(shape, [0.002, 0.01], fps=200, pre_t1_s=0.02, width_px=480,
+                                 rod_travel=0.0, noise=0.004)
+    c = cal.calibrate_frame(fr[-1], 0.04)
+    app = de.estimate_appearance(fr[-1], c)
+    dets = _track(fr, c, app)
+    phases = [d.phase for d in dets]
+    assert phases == ["pre"] * 4 + ["post"] * 2
+    s = np.array([d.signed_l1_px for d in dets])
+    assert np.all(s[:4] < 0) and np.all(s[4:] > 0) and np.all(np.diff(s) > 0)
+    old_px = truth.l_old_m.to_numpy()[:4] / 0.04 * truth.attrs["px_per_d1"]
+    got = np.array([d.l_old_px for d in dets[:4]])
+    np.testing.assert_allclose(got[:3], old_px[:3], atol=0.5)
+    assert all("pre_t1" in d.flags and not d.ok for d in dets[:4])
+
+
+def test_no_films_is_flagged_not_guessed():
+    truth, fr, c, app = _setup(sy.demo_shapes(), [0.1], width_px=320)
+    blank = np.full_like(fr[0], int(np.median(fr[0])))
+    d = de.detect_frame(blank, c, app)
+    assert d.phase == "none" and not d.ok and "no_films" in d.flags
+    assert np.all(np.isnan(d.vertices)) and math.isnan(d.l1_px)
+
+
+def test_pins_outside_frame_border_anchors():
+    """Tight crop (pins out of view): the films are picked up at the image border."""
+    times = np.array([0.05, 0.1])
+    truth, fr = sy.render_frames(sy.demo_shapes(), times, fps=100, px_per_d1=500.0,
+                                 width_px=400, noise=0.004)
+    c = cal.calibration_from_scale(500 / 0.04, 0.04)
+    app = de.estimate_appearance(fr[0], c)
+    dets = _track(fr, c, app)
+    for d, (_, r) in zip(dets, truth.iterrows(), strict=True):
+        assert d.phase == "post"
+        assert d.l1_px == pytest.approx(r.l1_px, abs=0.2)
+
+
+def test_detect_is_pure():
+    truth, fr, c, app = _setup(sy.demo_shapes(), [0.1], width_px=320)
+    img = fr[0].copy()
+    a = de.detect_frame(img, c, app)
+    b = de.detect_frame(img, c, app)
+    assert np.array_equal(img, fr[0])
+    np.testing.assert_array_equal(a.vertices, b.vertices)

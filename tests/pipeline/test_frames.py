@@ -1,0 +1,106 @@
+"""Lazy frame sequences: videos, frame folders, truncated and bad files."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from pipeline.errors import InputError
+from pipeline.frames import ArrayFrames, ImageFolderFrames, VideoFrames, open_frames
+
+
+def _write_video(path, n=12, w=64, h=48, codec="MJPG"):
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), 50.0, (w, h), True)
+    frames = []
+    for i in range(n):
+        img = np.full((h, w), 20, np.uint8)
+        cv2.putText(img, str(i), (5, 40), cv2.FONT_HERSHEY_SIMPLEX, 1.2, 255, 3)
+        img[:, i * 4:i * 4 + 3] = 200  # a moving bar identifies the frame
+        frames.append(img)
+        vw.write(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+    vw.release()
+    return frames
+
+
+def _bar(img):
+    return int(np.argmax(img[2].astype(int))) // 4
+
+
+def test_video_random_access_slicing_and_iteration(tmp_path):
+    p = tmp_path / "v.avi"
+    _write_video(p)
+    with open_frames(p) as v:
+        assert isinstance(v, VideoFrames) and len(v) == 12 and v.fps == pytest.approx(50.0)
+        assert v.frame_shape == (48, 64)
+        assert [_bar(v[i]) for i in (7, 2, 11, 0)] == [7, 2, 11, 0]
+        assert _bar(v[-1]) == 11
+        sub = v[3:9:2]
+        assert len(sub) == 3 and [_bar(f) for f in sub] == [3, 5, 7]
+        seq = list(v.iter_frames(4, 8))
+        assert [i for i, _ in seq] == [4, 5, 6, 7]
+        assert [_bar(f) for _, f in seq] == [4, 5, 6, 7]
+        assert v.stopped_at is None
+        with pytest.raises(IndexError):
+            v[12]
+    assert open_frames(p, fps=1000).fps == 1000.0  # override the container's rate
+
+
+def test_truncated_video_stops_and_says_where(tmp_path):
+    p = tmp_path / "v.avi"
+    _write_video(p, n=40)
+    data = p.read_bytes()
+    (tmp_path / "cut.avi").write_bytes(data[: len(data) // 2])
+    with open_frames(tmp_path / "cut.avi") as v:
+        got = [i for i, _ in v.iter_frames()]
+        assert 0 < len(got) < 40
+        assert got == list(range(len(got)))
+        # the header still claims 40 frames: reading stops early and says where
+        assert len(v) == 40
+        assert v.stopped_at == len(got) and "frame" in v.stop_reason
+
+
+def test_folder_natural_order_and_fps(tmp_path):
+    d = tmp_path / "frames"
+    d.mkdir()
+    for i in (1, 2, 10, 11):
+        img = np.zeros((20, 30), np.uint16)
+        img[0, 0] = i
+        cv2.imwrite(str(d / f"img_{i}.tif"), img)
+    (d / "notes.txt").write_text("not a frame")
+    f = open_frames(d, fps=2000)
+    assert isinstance(f, ImageFolderFrames) and len(f) == 4 and f.fps == 2000.0
+    assert [int(x[0, 0]) for x in f] == [1, 2, 10, 11]
+    assert f[0].dtype == np.uint16
+
+
+def test_bad_inputs(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        open_frames(tmp_path / "missing.avi")
+    bad = tmp_path / "notes.avi"
+    bad.write_text("this is not a video at all")
+    with pytest.raises(InputError, match="video"):
+        open_frames(bad)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with pytest.raises(InputError, match="no image frames"):
+        open_frames(empty)
+    img = tmp_path / "one.png"
+    cv2.imwrite(str(img), np.zeros((5, 5), np.uint8))
+    with pytest.raises(InputError, match="single image"):
+        open_frames(img)
+
+
+def test_array_frames_and_corrupt_folder_frame(tmp_path):
+    a = ArrayFrames(np.arange(3 * 4 * 5, dtype=np.uint8).reshape(3, 4, 5), fps=10)
+    assert len(a) == 3 and np.array_equal(a[1], np.arange(20, 40).reshape(4, 5))
+    d = tmp_path / "f"
+    d.mkdir()
+    for i in range(3):
+        cv2.imwrite(str(d / f"{i:03d}.png"), np.full((8, 8), i, np.uint8))
+    (d / "003.png").write_bytes(b"garbage")
+    f = open_frames(d, fps=5)
+    got = [i for i, _ in f.iter_frames()]
+    assert got == [0, 1, 2] and f.stopped_at == 3
+    with pytest.raises(InputError, match="frame 3"):
+        f[3]
