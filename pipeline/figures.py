@@ -18,7 +18,6 @@ import html
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from .sweep import DEFAULT_CACHE_DIR
@@ -264,7 +263,3 @@ def status_of(ok: bool) -> str:
     """``"agrees"`` if ``ok`` else ``"disagrees"``."""
     return AGREES if ok else DISAGREES
 
-
-def out_path(out_dir: str | os.PathLike, name: str, ext: str) -> Path:
-    """``<out_dir>/<name>.<ext>``."""
-    return Path(out_dir) / f"{name}.{ext}"

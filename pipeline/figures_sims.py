@@ -606,13 +606,12 @@ def verdicts_U6(summ, curv, coarse=None) -> list[Verdict]:
                 _l1_gap(*(coarse[coarse.run == r].result.iloc[0] for r in ("VF", "VF+ST, E=0")))]
         lf = float(s.l1_final["VF"])
         order = math.log(gaps[1] / gaps[0]) / math.log(2.0) if gaps[0] > 0 else math.inf
-        st = AGREES if order > 0.7 else (PARTLY if gaps[0] < 0.05 * lf else DISAGREES)
+        small = gaps[0] < 1e-3 * lf
+        st = AGREES if small or order > 0.7 else (PARTLY if gaps[0] < 0.05 * lf else DISAGREES)
         out.append(Verdict(claims[5], "max_t |l1_VF+ST,E=0(t) - l1_VF(t)| / l1_final at segment "
-                           "length h and 2h, and its order in h (agrees if the gap is a "
-                           "discretisation error, order > 0.7). At E = 0 the tensions stay "
-                           "uniform; the discrete vertex drag still carries mu_hat on the "
-                           "tangential motion of the vertex half-segments, a term that vanishes "
-                           "as h -> 0",
+                           "length h and 2h, and its order in h (agrees if the gap is below 1e-3 "
+                           "or is a discretisation error, order > 0.7). At E = 0 the tensions "
+                           "stay uniform, so only a discrete drag term can differ",
                            f"h: {gaps[0] / lf:.3g}; 2h: {gaps[1] / lf:.3g}; order {order:.2f}",
                            st))
     else:

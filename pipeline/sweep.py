@@ -24,7 +24,14 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from .sweepcache import CacheEntry, canonical_inputs, point_key, read_entry, write_entry
+from .sweepcache import (
+    CacheEntry,
+    canonical_inputs,
+    code_version,
+    point_key,
+    read_entry,
+    write_entry,
+)
 
 #: Default cache directory (relative to the current working directory).
 DEFAULT_CACHE_DIR = ".foamt1-cache"
@@ -265,7 +272,7 @@ def _run_task(task: _Task) -> CacheEntry:
               "geometry": {k: v for k, v in task.geometry.items() if k != "pins"},
               "options": task.options}
     return CacheEntry(key=task.key, model=task.model, inputs=inputs, result=result,
-                      error=error, compute_s=time.perf_counter() - t0)
+                      error=error, compute_s=time.perf_counter() - t0, code=code_version())
 
 
 # --------------------------------------------------------------------------------------------
@@ -430,8 +437,19 @@ def run_sweep(points: Sequence[Mapping[str, Any]], *, model: str = "vfst",
         if t.key not in entries and t.key not in pending:
             pending[t.key] = t
 
+    here = code_version()
+
     def store(entry: CacheEntry, persist: bool = True) -> None:
         # persist=False: a worker-level failure (lost worker, ...) that may not recur.
+        if persist and entry.code != here:
+            # the worker ran other physics than the key says: never cache or report it
+            entry = CacheEntry(
+                key=entry.key, model=entry.model, inputs=entry.inputs, result=None,
+                error=f"CodeVersionMismatch: the worker ran simulator code {entry.code}, this "
+                f"process has {here} (the simulator changed during the sweep, or the Dask "
+                "workers run another install); not cached, rerun", compute_s=entry.compute_s,
+                code=entry.code)
+            persist = False
         entries[entry.key] = entry
         if persist and cache_dir is not None:
             write_entry(cache_dir, entry)

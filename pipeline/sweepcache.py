@@ -46,6 +46,8 @@ class CacheEntry:
         ``"<ExceptionType>: <message>"`` if the run raised, else ``""``.
     compute_s : float
         Wall time of the simulation on the worker, seconds.
+    code : str
+        :func:`code_version` of the process that ran the simulation.
     """
 
     key: str
@@ -54,6 +56,7 @@ class CacheEntry:
     result: Any
     error: str
     compute_s: float
+    code: str = ""
 
 
 def _canon(value: Any) -> Any:

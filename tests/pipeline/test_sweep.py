@@ -275,3 +275,16 @@ def test_imports_stay_light():
             "bad = heavy & {m.split('.')[0] for m in sys.modules}\n"
             "assert not bad, bad\n")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_worker_with_other_code_version_is_not_cached(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    real = sw._run_task
+    monkeypatch.setattr(sw, "_run_task", lambda task: replace(real(task), code="0" * 16))
+    df = _sweep(POINTS[:2], cache_dir=tmp_path)
+    assert not df.success.any() and df.error.str.startswith("CodeVersionMismatch").all()
+    assert not list(tmp_path.rglob("*.pkl"))
+    monkeypatch.setattr(sw, "_run_task", real)
+    again = _sweep(POINTS[:2], cache_dir=tmp_path)
+    assert again.success.all() and again.attrs["n_computed"] == 2
