@@ -28,9 +28,9 @@ from .rhs import Dynamics, check_state
 EPS_DAMP = 2.0
 MAX_STAGES = 400
 AFTER_REMESH = 0.5
-#: The Gershgorin-type bound overestimates the spectral radius about twofold (measured);
+#: Multiplier of the spectral-radius bound (measured 1.1-1.8x the true radius, vfst, h = 0.02);
 #: rejections with a large error raise ``safety`` if this is too optimistic.
-RHO_FACTOR = 0.6
+RHO_FACTOR = 1.0
 
 
 def rkc_step(f, y: np.ndarray, f0: np.ndarray, dt: float, s: int) -> np.ndarray:

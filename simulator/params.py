@@ -60,7 +60,8 @@ class Params:
         Target segment length h (in d1). Segments are split above ``l_max`` and merged below
         ``l_min`` (see the integrator docs for the exact bounds).
     rtol : float
-        Relative local error tolerance of the time integrator.
+        Relative local error tolerance of the time integrator (default 1e-4: t80 changes by
+        0.02 % (vfst) and 0.07 % (vf) from 1e-5, at half the cost).
     """
 
     E_hat: float = 1.0
@@ -69,7 +70,7 @@ class Params:
     transfer: str = "symmetric"
     vertex_drag: str = "normal"
     seg_length: float = 0.02
-    rtol: float = 1e-5
+    rtol: float = 1e-4
 
     def __post_init__(self):
         E = _check_finite("E_hat", self.E_hat)

@@ -85,6 +85,9 @@ class Dynamics:
             self._ra, self._rb = row[fa], row[fb]
             self._nf = nf
             self._ip_film = tp.seg_film[tp.ip_next]
+            self._st_setup()
+        if model != "st":
+            self._setup_fast()
         # scale of each state component for the error norm
         h = np.concatenate([n for n in net.N]) if self.nseg else np.zeros(0)
         self.scale = np.concatenate([np.ones(self.coord), np.full(self.nseg, max(np.mean(h), 1e-12))
@@ -147,6 +150,13 @@ class Dynamics:
             q = 0.5 * self.Dm * (3.0 * gv - gv.sum(axis=1, keepdims=True))
         return np.bincount(tp.v_seg.ravel(), q.ravel(), minlength=self.nseg)
 
+    def rhs_reference(self, y: np.ndarray) -> np.ndarray:
+        """dy/dt by the plain (n, 2)-array path (for testing the fast path)."""
+        V, W, dN, fdot = self.velocities(y)
+        if self.model == "st":
+            return np.concatenate([V.ravel(), fdot, dN])
+        return np.concatenate([V.ravel(), W.ravel(), dN])
+
     def velocities(self, y: np.ndarray):
         """Vertex velocities (nv, 2), interior-point velocities (nip, 2), dN/dt, and for st
         the fraction rates."""
@@ -160,6 +170,7 @@ class Dynamics:
         lv = l[tp.v_seg]
         F = np.einsum("vk,vkd->vd", gv, e)
         if self.model == "st":
+            self._f_current = y[2 * self.nv:self.coord]
             return self._st(X, l, u, g, e, lv, F, N)
         if self.drag == "sum":
             V = F / lv.sum(axis=1)[:, None]
@@ -183,25 +194,41 @@ class Dynamics:
         dN = self.transfer(g, l)
         return V, W, dN, None
 
-    def _st_matrix(self, X, e, lv):
+    def _st_setup(self):
+        """Flat indices of the straight-film drag matrix (bincount assembly)."""
+        nv = self.nv
+        films, idx, coef, pq = [], [], [], []
+        for i in range(self._nf):
+            a, b = int(self._ra[i]), int(self._rb[i])
+            blocks = []
+            if a >= 0:
+                blocks.append((a, a, 1 / 3))
+            if b >= 0:
+                blocks.append((b, b, 1 / 3))
+            if a >= 0 and b >= 0:
+                blocks += [(a, b, 1 / 6), (b, a, 1 / 6)]
+            for r1, r2, c in blocks:
+                for p in (0, 1):
+                    for q in (0, 1):
+                        films.append(i)
+                        idx.append((2 * r1 + p) * 2 * nv + 2 * r2 + q)
+                        coef.append(c)
+                        pq.append(2 * p + q)
+        self._K_film = np.array(films, dtype=np.int64)
+        self._K_idx = np.array(idx, dtype=np.int64)
+        self._K_coef = np.array(coef)
+        self._K_pq = np.array(pq, dtype=np.int64)
+
+    def _st_matrix(self, X, e=None, lv=None):
         """(2 nv, 2 nv) drag matrix of the vertices in the st model (see module docs)."""
         nv = self.nv
-        fa, fb, ra, rb = self._fa, self._fb, self._ra, self._rb
-        c = X[fb] - X[fa]
+        c = X[self._fb] - X[self._fa]
         Lf = np.sqrt(c[:, 0] ** 2 + c[:, 1] ** 2)
-        tf = c / Lf[:, None]
-        nn = np.eye(2)[None] - tf[:, :, None] * tf[:, None, :]
-        K = np.zeros((nv, 2, nv, 2))
-        for i in range(self._nf):
-            a, b = ra[i], rb[i]
-            if a >= 0:
-                K[a, :, a, :] += Lf[i] / 3 * nn[i]
-            if b >= 0:
-                K[b, :, b, :] += Lf[i] / 3 * nn[i]
-            if a >= 0 and b >= 0:
-                K[a, :, b, :] += Lf[i] / 6 * nn[i]
-                K[b, :, a, :] += Lf[i] / 6 * nn[i]
-        return K.reshape(2 * nv, 2 * nv)
+        tx, ty = c[:, 0] / Lf, c[:, 1] / Lf
+        nn = np.stack([1 - tx * tx, -tx * ty, -tx * ty, 1 - ty * ty])  # (4, n_films)
+        fi = self._K_film
+        w = self._K_coef * Lf[fi] * nn[self._K_pq, fi]
+        return np.bincount(self._K_idx, w, minlength=4 * nv * nv).reshape(2 * nv, 2 * nv)
 
     def _st(self, X, l, u, g, e, lv, F, N):
         tp = self.topo
@@ -223,14 +250,96 @@ class Dynamics:
         t = c / L[:, None]
         h = 0.5 * (l[tp.ip_prev] + l[tp.ip_next])
         vt = (g[tp.ip_next] - g[tp.ip_prev]) / (mu * h)
-        f = (np.einsum("ij,ij->i", X[tp.ip] - A, c) / (L * L)) if len(tp.ip) else np.zeros(0)
+        f = self._f_current
         rigid = (1 - f)[:, None] * Vfull[tp.ip_A] + f[:, None] * Vfull[tp.ip_B]
         fdot = (vt - np.einsum("ij,ij->i", rigid, t)) / L
         W = rigid + (fdot * L)[:, None] * t
         return V, W, self.transfer(g, l), fdot
 
+    def _setup_fast(self):
+        """Index arrays of the vectorised vf/vfst right-hand side (x and y kept apart)."""
+        tp = self.topo
+        pins = np.nonzero(self.net.kind == 0)[0]
+        local = np.full(tp.n_points, -1)
+        local[tp.vp] = np.arange(self.nv)
+        local[tp.ip] = self.nv + np.arange(self.nip)
+        local[pins] = self.nv + self.nip + np.arange(len(pins))
+        self._pinx = self.net.X[pins, 0].copy()
+        self._piny = self.net.X[pins, 1].copy()
+        self._sa, self._sb = local[tp.seg_a], local[tp.seg_b]
+        self._out = np.empty(self.n)
+
+    def _rhs_fast(self, y: np.ndarray) -> np.ndarray:
+        tp = self.topo
+        c = self.coord
+        px = np.concatenate([y[0:c:2], self._pinx])
+        py = np.concatenate([y[1:c:2], self._piny])
+        sa, sb = self._sa, self._sb
+        dx = px[sb] - px[sa]
+        dy = py[sb] - py[sa]
+        l = np.sqrt(dx * dx + dy * dy)
+        ux, uy = dx / l, dy / l
+        N = y[c:]
+        if self.E == 0.0:
+            g = None
+        else:
+            g = 1.0 - self.E * np.log(N / l)
+        out = self._out
+        nv2 = 2 * self.nv
+        # vertices
+        if self.nv:
+            vs, sg = tp.v_seg, tp.v_sign
+            ex, ey = ux[vs] * sg, uy[vs] * sg
+            lv = l[vs]
+            if g is None:
+                Fx, Fy = ex.sum(axis=1), ey.sum(axis=1)
+            else:
+                gv = g[vs]
+                Fx, Fy = (gv * ex).sum(axis=1), (gv * ey).sum(axis=1)
+            if self.drag == "normal":
+                w = 0.5 * lv
+                a = (w * (1.0 - ex * ex)).sum(axis=1)
+                b = -(w * ex * ey).sum(axis=1)
+                d = (w * (1.0 - ey * ey)).sum(axis=1)
+                det = a * d - b * b
+                out[0:nv2:2] = (d * Fx - b * Fy) / det
+                out[1:nv2:2] = (a * Fy - b * Fx) / det
+            else:
+                k = (1.0 if self.drag == "sum" else 2.0) / lv.sum(axis=1)
+                out[0:nv2:2] = Fx * k
+                out[1:nv2:2] = Fy * k
+        # interior points
+        if self.nip:
+            ip, inx = tp.ip_prev, tp.ip_next
+            upx, upy, unx, uny = ux[ip], uy[ip], ux[inx], uy[inx]
+            tx, ty = upx + unx, upy + uny
+            tn = np.sqrt(tx * tx + ty * ty)
+            tx /= tn
+            ty /= tn
+            h = 0.5 * (l[ip] + l[inx])
+            if g is None:
+                Fx, Fy = unx - upx, uny - upy
+            else:
+                gp, gn = g[ip], g[inx]
+                Fx, Fy = gn * unx - gp * upx, gn * uny - gp * upy
+            Fn = (Fy * tx - Fx * ty) / h  # normal n = (-ty, tx)
+            Wx, Wy = -Fn * ty, Fn * tx
+            if self.model == "vfst":
+                Ft = (Fx * tx + Fy * ty) / (self.mu * h)
+                Wx = Wx + Ft * tx
+                Wy = Wy + Ft * ty
+            out[nv2:c:2] = Wx
+            out[nv2 + 1:c:2] = Wy
+        if g is None or self.Dm == 0.0:
+            out[c:] = 0.0
+        else:
+            out[c:] = self.transfer(g, l)
+        return out.copy()
+
     def rhs(self, y: np.ndarray) -> np.ndarray:
         """dy/dt."""
+        if self.model != "st":
+            return self._rhs_fast(y)
         V, W, dN, fdot = self.velocities(y)
         if self.model == "st":
             return np.concatenate([V.ravel(), fdot, dN])
@@ -266,31 +375,51 @@ class Dynamics:
         l, u, g = self.segments(X, N)
         E, mu = self.E, self.mu
         rho = 0.0
+        self._rho_parts = {}
         if self.nip:
             lp, ln = l[tp.ip_prev], l[tp.ip_next]
             h = 0.5 * (lp + ln)
             gmax = np.maximum(np.abs(g[tp.ip_prev]), np.abs(g[tp.ip_next]))
+            # normal (curvature) and tangential (Marangoni) blocks decouple on straight films
             c = (0.0 if self.model == "st" else 1.0) * gmax
             if self.model != "vf":
-                c = c + E / mu
+                c = np.maximum(c, E / mu)
             rho = max(rho, float(np.max(2.0 * c * (1 / lp + 1 / ln) / h)))
+            self._rho_parts["interior"] = rho
         if self.nv:
             lv = l[tp.v_seg]
             gv = np.abs(g[tp.v_seg])
             e = u[tp.v_seg] * tp.v_sign[:, :, None]
-            jac = 2.0 * np.sum((gv + E) / lv, axis=1)
-            if self.drag == "sum":
-                minv = 1.0 / lv.sum(axis=1)
-            elif self.drag == "half":
-                minv = 2.0 / lv.sum(axis=1)
-            elif self.model == "st":
-                K = self._st_matrix(X, e, lv)
-                minv = 1.0 / max(float(np.linalg.eigvalsh(K).min()), 1e-300)
+            if self.drag == "normal" and self.model != "st":
+                # 2 x largest eigenvalue of M^-1 A, A = d(force)/d(vertex position)
+                ex, ey = e[:, :, 0], e[:, :, 1]
+                ga = gv / lv
+                ea = E / lv
+                Aa = np.sum(ga * (1 - ex * ex) + ea * ex * ex, axis=1)
+                Ab = np.sum((ea - ga) * ex * ey, axis=1)
+                Ad = np.sum(ga * (1 - ey * ey) + ea * ey * ey, axis=1)
+                ma, mb, md = _vertex_matrix(lv, e, 0.0)
+                qa = ma * md - mb * mb
+                qb = Aa * md + Ad * ma - 2 * Ab * mb
+                qc = Aa * Ad - Ab * Ab
+                lam = (qb + np.sqrt(np.maximum(qb * qb - 4 * qa * qc, 0.0))) / (2 * qa)
+                jac, minv = 2.0 * lam, 1.0
             else:
-                minv = 1.0 / _min_eig_vertex(lv, e, 0.0)
+                jac = 2.0 * np.sum((gv + E) / lv, axis=1)
+                if self.drag == "sum":
+                    minv = 1.0 / lv.sum(axis=1)
+                elif self.drag == "half":
+                    minv = 2.0 / lv.sum(axis=1)
+                elif self.model == "st":
+                    K = self._st_matrix(X, e, lv)
+                    minv = 1.0 / max(float(np.linalg.eigvalsh(K).min()), 1e-300)
+                else:
+                    minv = 1.0 / _min_eig_vertex(lv, e, 0.0)
             rho = max(rho, float(np.max(jac * minv)))
+            self._rho_parts["vertex"] = float(np.max(jac * minv))
             if self.Dm > 0 and E > 0:
                 rho = max(rho, float(2.0 * self.Dm * E / np.min(N[tp.v_seg])))
+                self._rho_parts["transfer"] = float(2.0 * self.Dm * E / np.min(N[tp.v_seg]))
         return rho
 
 

@@ -34,8 +34,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="vertex drag (default normal; sum = paper Eq. 10)")
     parser.add_argument("--seg-length", type=float, default=0.02,
                         help="target segment length h in d1 (default 0.02)")
-    parser.add_argument("--rtol", type=float, default=1e-5,
-                        help="time-integration relative tolerance (default 1e-5)")
+    parser.add_argument("--rtol", type=float, default=1e-4,
+                        help="time-integration relative tolerance (default 1e-4)")
     parser.add_argument("--t-end", type=float, default=None,
                         help="stop time (default: run to equilibrium)")
     parser.add_argument("--t-max", type=float, default=200.0,

@@ -170,16 +170,14 @@ def test_blow_up_raises_simulation_error_not_nan(monkeypatch):
     from simulator import rhs
 
     calls = {"n": 0}
-    orig = rhs.Dynamics.velocities
+    orig = rhs.Dynamics.rhs
 
     def poisoned(self, y):
         calls["n"] += 1
-        V, W, dN, f = orig(self, y)
-        if calls["n"] > 200:
-            V = V * np.nan
-        return V, W, dN, f
+        out = orig(self, y)
+        return out * np.nan if calls["n"] > 200 else out
 
-    monkeypatch.setattr(rhs.Dynamics, "velocities", poisoned)
+    monkeypatch.setattr(rhs.Dynamics, "rhs", poisoned)
     with pytest.raises(sim.SimulationError) as exc:
         sim.simulate("vf", sim.Params(seg_length=0.05), t_end=5.0)
     assert exc.value.quantity and 0 < exc.value.t < 5.0

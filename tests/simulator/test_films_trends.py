@@ -18,8 +18,8 @@ def t80(model, **kw):
 @pytest.mark.slow
 @pytest.mark.parametrize("model", ["vf", "vfst"])
 def test_halving_segment_length_and_tolerance_changes_t80_by_less_than_0p2_percent(model):
-    a = sim.simulate(model, sim.Params(seg_length=0.04, rtol=2e-5)).time_to_fraction(0.8)
-    b = sim.simulate(model, sim.Params(seg_length=0.02, rtol=1e-5)).time_to_fraction(0.8)
+    a = sim.simulate(model, sim.Params(seg_length=0.04, rtol=2e-4)).time_to_fraction(0.8)
+    b = sim.simulate(model, sim.Params(seg_length=0.02, rtol=1e-4)).time_to_fraction(0.8)
     assert abs(b / a - 1) < 2e-3, (a, b)
 
 
