@@ -486,32 +486,55 @@ def detect_pins(frame: np.ndarray, *, r_min: float | None = None, r_max: float |
     r_min = float(r_min) if r_min else max(3.0, 0.005 * max(h, w))
     r_max = float(r_max) if r_max else 0.1 * min(h, w)
     blur = cv2.GaussianBlur(g, (0, 0), 1.2)
-    found = []
+    found: list = []
     trials = ((cv2.HOUGH_GRADIENT_ALT, 1.5, 250, 0.8), (cv2.HOUGH_GRADIENT_ALT, 1.5, 150, 0.6),
               (cv2.HOUGH_GRADIENT, 1.0, 120, 18), (cv2.HOUGH_GRADIENT, 1.0, 80, 12))
     for method, dp, p1, p2 in trials:
         c = cv2.HoughCircles(blur, method, dp=dp, minDist=max(2 * r_min, 8), param1=p1,
                              param2=p2, minRadius=int(r_min), maxRadius=int(math.ceil(r_max)))
-        if c is not None and len(c[0]) >= 4:
-            found = c[0][:max_candidates]
-            break
-        if c is not None and len(c[0]) > len(found):
-            found = c[0][:max_candidates]
-    if len(found) < 4:
-        raise InputError(f"only {len(found)} pin(s) found, need 4", where=where,
-                         fix="if the pins are outside the frame give --scale PX_PER_M (and --d2), "
-                         "or --calibration FILE from another frame of the same set-up")
-    best, best_s = None, math.inf
-    C = np.asarray(found, float)
-    for idx in itertools.combinations(range(len(C)), 4):
-        P = C[list(idx), :2]
-        r = C[list(idx), 2]
-        s = _rect_score(P) + 0.5 * float(np.std(r) / np.mean(r))
-        size = np.linalg.norm(P.max(axis=0) - P.min(axis=0))
-        if size < 6 * np.mean(r):
+        if c is None:
             continue
-        if s < best_s:
-            best, best_s = idx, s
+        for x, y, r in c[0][:max_candidates]:
+            if all(math.hypot(x - q[0], y - q[1]) > 0.5 * max(r, q[2]) for q in found):
+                found.append((float(x), float(y), float(r)))
+        if len(found) >= 4 and method == cv2.HOUGH_GRADIENT_ALT and p2 >= 0.8:
+            # the strict detector found enough: try it alone first
+            break
+    found = found[:3 * max_candidates]
+
+    def choose(C):
+        best, best_s = None, math.inf
+        for idx in itertools.combinations(range(len(C)), 4):
+            P = C[list(idx), :2]
+            r = C[list(idx), 2]
+            size = np.linalg.norm(P.max(axis=0) - P.min(axis=0))
+            if size < 6 * np.mean(r):
+                continue
+            sc = _rect_score(P) + 0.5 * float(np.std(r) / np.mean(r))
+            if sc < best_s:
+                best, best_s = idx, sc
+        return best, best_s
+
+    C = np.asarray(found, float)
+    best, best_s = choose(C) if len(C) >= 4 else (None, math.inf)
+    if best is None or best_s > 0.25:
+        # the strict detector's set may miss a pin: try every detector's candidates
+        for method, dp, p1, p2 in trials[1:]:
+            c = cv2.HoughCircles(blur, method, dp=dp, minDist=max(2 * r_min, 8), param1=p1,
+                                 param2=p2, minRadius=int(r_min),
+                                 maxRadius=int(math.ceil(r_max)))
+            if c is None:
+                continue
+            for x, y, r in c[0][:max_candidates]:
+                if all(math.hypot(x - q[0], y - q[1]) > 0.5 * max(r, q[2]) for q in found):
+                    found.append((float(x), float(y), float(r)))
+        C = np.asarray(found[:3 * max_candidates], float)
+        if len(C) < 4:
+            raise InputError(f"only {len(C)} pin(s) found, need 4", where=where,
+                             fix="if the pins are outside the frame give --scale PX_PER_M "
+                             "(and --d2), or --calibration FILE from another frame of the "
+                             "same set-up")
+        best, best_s = choose(C)
     if best is None or best_s > 0.25:
         raise InputError("no four circles form the pins' rectangle", where=where,
                          fix="give --scale PX_PER_M or --calibration FILE")

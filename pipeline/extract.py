@@ -149,6 +149,19 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
         # --- calibration (pins at their final place: reference frames at the end)
         moving = False
         pins0 = None
+        last_img = None
+        last_i = start
+        # the last readable frame (pins at their final place); a truncated video is probed
+        # backwards
+        for frac in (1.0, 0.9, 0.75, 0.5, 0.25):
+            i = start + int(round(frac * (stop - 1 - start)))
+            if i <= start:
+                break
+            try:
+                last_img, last_i = frames[i], i
+                break
+            except InputError:
+                continue
         if calibration is None:
             cal_first = cal_last = err = None
             try:
@@ -156,18 +169,16 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
                                             fixed_side=fixed_side, where=f"frame {start}")
             except InputError as exc:
                 err = exc
-            last_img = None
-            if stop - 1 > start:
+            if last_img is not None:
                 try:
-                    last_img = frames[stop - 1]
                     cal_last = calibrate_frame(last_img, d1_m, mode=device_frame,
-                                               fixed_side=fixed_side, where=f"frame {stop - 1}")
+                                               fixed_side=fixed_side, where=f"frame {last_i}")
                 except InputError as exc:
                     err = err or exc
             base = cal_last or cal_first
             if base is None:
                 raise InputError(err.what, where=f"{src} {err.where}", fix=err.fix)
-            ref = _reference_pins(frames[start:stop], base) if stop - start > 1 else []
+            ref = _reference_pins(frames[start:last_i + 1], base) if last_i > start else []
             P = np.mean([p for _, p in ref], axis=0) if ref else base.pins_px
             if cal_first is not None:
                 pins0 = cal_first.pins_px
@@ -178,7 +189,7 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
                 pin_radius_px=base.pin_radius_px,
                 source=f"pins detected in {src}, mean of frames {used}")
         cal = calibration
-        ref_img = frames[stop - 1] if stop - 1 != start else first
+        ref_img = last_img if last_img is not None else first
         app = estimate_appearance(ref_img, cal)
         # --- detection loop
         from .detect import detect_frame
@@ -186,6 +197,7 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
         rows_det, idxs, pins_flags = [], [], []
         prior = before = None
         P = pins0 if moving else None
+        P_prev = None
         it = frames.iter_frames(start, stop)
         if progress:
             from tqdm.auto import tqdm
@@ -194,10 +206,13 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
         for i, img in it:
             flag_pins = False
             if P is not None:
-                P = track_pins(img, P, cal.pin_radius_px)
-                if np.max(np.linalg.norm(P - cal.pins_px, axis=1)) < 0.3:
-                    P = None  # pins settled at their calibrated place
+                # settled at their calibrated place yet?
+                Pc = track_pins(img, cal.pins_px, cal.pin_radius_px, n_iter=1)
+                if np.max(np.linalg.norm(Pc - cal.pins_px, axis=1)) < 0.3:
+                    P = P_prev = None
                 else:
+                    guess = P if P_prev is None else P + (P - P_prev)
+                    P_prev, P = P, track_pins(img, guess, cal.pin_radius_px)
                     flag_pins = True
             det = detect_frame(img, cal, app, prior, before, pins_px=P)
             rows_det.append(det)

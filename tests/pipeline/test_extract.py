@@ -1,0 +1,123 @@
+"""Batch extraction on SYNTHETIC videos with exact truth, and its bad-input paths."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline import synthetic as sy
+from pipeline.calibrate import calibration_from_scale
+from pipeline.errors import InputError
+from pipeline.extract import extract
+from pipeline.l1table import L1_COLUMNS, read_l1_csv
+
+FPS = 500.0
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory):
+    d = tmp_path_factory.mktemp("vid")
+    t = (np.arange(30) + 0.4) / FPS
+    path = d / "synthetic_demo.avi"
+    truth = sy.render_experiment(sy.demo_shapes(tau_s=0.02), t, path=path, fps=FPS,
+                                 pre_t1_s=8 / FPS, width_px=360, rotation_deg=2.0, seed=2)
+    return path, truth
+
+
+def test_accuracy_t1_and_schema(video):
+    path, truth = video
+    res = extract(path)
+    tab = res.table
+    assert list(tab.columns) == list(L1_COLUMNS)
+    assert len(tab) == len(truth) and np.array_equal(tab.frame, truth.frame)
+    t1_true = int(truth.attrs["t1_frame"])
+    assert abs(res.t1.frame - t1_true) <= 1
+    assert abs(res.t1.time_frames - truth.attrs["t1_time_s"] * FPS) <= 1.0
+    post = truth.phase.to_numpy() == "post_t1"
+    e = tab.l1_px.to_numpy()[post] - truth.l1_px.to_numpy()[post]
+    assert np.all(np.isfinite(e))
+    assert np.sqrt(np.mean(e ** 2)) < 0.3 and np.max(np.abs(e)) < 1.5
+    em = tab.l1_m.to_numpy()[post] - truth.l1_m.to_numpy()[post]
+    assert np.sqrt(np.mean(em ** 2)) < 0.005 * truth.l1_m.iloc[-1]
+    # vertex positions in the device frame (m)
+    for c in ("xl_m", "xr_m", "yl_m", "yr_m"):
+        assert np.nanmax(np.abs(tab[c].to_numpy()[post] - truth[c].to_numpy()[post])) < 1e-4
+    assert tab.ok.to_numpy()[post].all() and not tab.ok.to_numpy()[~post].any()
+    assert all("pre_t1" in f for f in tab["flags"].to_numpy()[~post])
+    np.testing.assert_allclose(np.diff(tab.t_s), 1 / FPS)
+    assert res.meta["w"] == pytest.approx(math.sqrt(3), rel=2e-3)
+    assert res.meta["synthetic"] is True
+
+
+def test_write_read_roundtrip_and_sidecar(video, tmp_path):
+    path, _ = video
+    res = extract(path, t1_frame=8)
+    assert res.t1.method == "manual" and res.table.t_s.iloc[8] == 0.0
+    csv, js = res.write(tmp_path / "out" / "l1.csv")
+    df, meta = read_l1_csv(csv)
+    pd.testing.assert_frame_equal(df[["frame", "ok", "flags"]], res.table[["frame", "ok",
+                                                                          "flags"]])
+    np.testing.assert_allclose(df.l1_m, res.table.l1_m, rtol=1e-8)
+    for k in ("px_per_m", "d1_m", "d2_m", "w", "fps", "t1_frame", "t1_time_s", "source",
+              "n_frames", "foamt1_version"):
+        assert k in meta
+    assert meta["t1_frame"] == 8 and meta["fps"] == FPS
+
+
+def test_frames_without_films_are_nan_rows(tmp_path):
+    t = (np.arange(12) + 0.5) / FPS
+    truth, fr = sy.render_frames(sy.demo_shapes(tau_s=0.02), t, fps=FPS, width_px=320)
+    fr = fr.copy()
+    fr[6] = np.median(fr[6])  # a frame with nothing in it (film burst, flash)
+    res = extract(fr, fps=FPS)
+    row = res.table.iloc[6]
+    assert not row.ok and math.isnan(row.l1_m) and "no_films" in row["flags"]
+    others = res.table.drop(index=6)
+    assert others.ok.all()
+    e = others.l1_px.to_numpy() - truth.l1_px.drop(index=6).to_numpy()
+    assert np.max(np.abs(e)) < 1.0
+
+
+def test_truncated_video_extracts_what_is_readable(video, tmp_path):
+    path, truth = video
+    data = path.read_bytes()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(data[: int(len(data) * 0.7)])
+    res = extract(cut, calibration=None)
+    assert res.stopped_at is not None and 0 < res.stopped_at < len(truth)
+    assert len(res.table) == res.stopped_at
+    assert f"stopped at frame {res.stopped_at}" in res.message
+    assert res.meta["stopped_at"] == res.stopped_at
+    # the calibration came from the last readable frames: lengths still right
+    n = len(res.table)
+    post = truth.phase.to_numpy()[:n] == "post_t1"
+    e = res.table.l1_px.to_numpy()[post] - truth.l1_px.to_numpy()[:n][post]
+    assert np.sqrt(np.mean(e ** 2)) < 0.3
+    assert res.meta["w"] == pytest.approx(math.sqrt(3), rel=2e-3)
+
+
+def test_bad_inputs(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        extract(tmp_path / "missing.avi")
+    (tmp_path / "x.avi").write_bytes(b"\x00" * 1000)
+    with pytest.raises(InputError, match="video"):
+        extract(tmp_path / "x.avi")
+    fr = np.full((5, 120, 160), 128, np.uint8)
+    with pytest.raises(InputError, match="frame rate"):
+        extract(fr)
+    with pytest.raises(InputError, match="--scale"):
+        extract(fr, fps=100.0)
+    with pytest.raises(InputError, match="--t1-frame"):
+        extract(fr, calibration_from_scale(1000.0), fps=100.0)
+
+
+def test_video_starting_long_after_t1_asks_for_t1_frame():
+    t = 0.05 + np.arange(8) / FPS
+    _, fr = sy.render_frames(sy.demo_shapes(tau_s=0.02), t, fps=FPS, width_px=320)
+    with pytest.raises(InputError, match="--t1-frame"):
+        extract(fr, fps=FPS)
+    res = extract(fr, fps=FPS, t1_frame=0)
+    assert res.table.ok.all()
