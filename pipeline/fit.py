@@ -777,12 +777,9 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
                 best_c, best_chi = (c, T0), chi
         c, T0 = best_c
         if names:
-            lows = [v / 2.0 for v in c.values()]
-            highs = [v * 2.0 for v in c.values()]
-            lows = [max(lo, bounds[n][0]) for lo, n in zip(lows, names, strict=True)]
-            highs = [min(hi, bounds[n][1]) for hi, n in zip(highs, names, strict=True)]
             for r in runs:
-                r.surrogate.prefetch(r.surrogate.nodes_between(lows, highs))
+                r.surrogate.prefetch(r.surrogate.stencil_nodes(
+                    {n: v * 1.01 for n, v in c.items()}))
         params = problem.make_params(c, T0)
         tol = 1e-3 if method == "paper" else None
         if any(par.vary for par in params.values()):

@@ -51,8 +51,8 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
 
 #: Default node spacing in ln(theta) per model.
 DEFAULT_SPACING: dict[str, float] = {
-    "vfst": math.log(2.0) / 2,
-    "st": math.log(2.0) / 2,
+    "vfst": math.log(2.0) / 3,
+    "st": math.log(2.0) / 3,
     "ds": math.log(2.0) / 4,
     "vf": math.log(2.0),
 }
@@ -182,7 +182,7 @@ class CurveSurrogate:
         ``{name: (low, high)}`` for the shape parameters (default :data:`DEFAULT_BOUNDS`).
     spacing : float, optional
         Node spacing in ``ln theta``; default :data:`DEFAULT_SPACING` of the model (one node
-        per factor 2**(1/2) for VF+ST and ST, 2**(1/4) for DS, whose curve shape changes
+        per factor 2**(1/3) for VF+ST and ST, 2**(1/4) for DS, whose curve shape changes
         faster with ``E_hat``; see ``docs/fitting.md`` for the measured interpolation error).
     q : float
         Reference fraction of the reduced time (default 0.8).

@@ -206,3 +206,30 @@ def test_model_without_shape_parameters_and_comparison_by_aic():
     assert paper.values.loc["T_lambda_s", "value"] == pytest.approx(
         t90 / math.log((1 - y0) / 0.1), rel=1e-3)
     assert np.isfinite(paper.values.loc["T_lambda_s", "stderr"])
+
+
+def test_region_extent_of_a_known_quadratic_profile():
+    from scipy.stats import chi2
+
+    from pipeline.fit import Region
+
+    x = np.geomspace(0.2, 5.0, 41)
+    sig = 0.3
+    d = ((np.log(x) - np.log(1.1)) / sig) ** 2  # exact 1-D profile: 68.3 % at ln x0 +- sig
+    reg = Region(names=("E_hat",), axes=(x,), chi2=d, dchi2=d, prob=chi2.cdf(d, 1),
+                 best=(1.1,))
+    lo, hi = reg.extent(0.6827)["E_hat"]
+    assert lo == pytest.approx(1.1 * math.exp(-sig), rel=1e-3)
+    assert hi == pytest.approx(1.1 * math.exp(sig), rel=1e-3)
+    assert not any(reg.touches_edge(0.6827).values())
+    assert reg.touches_edge(0.99999999)["E_hat"]  # that level reaches past the grid
+
+
+def test_t0_window_zero_fixes_t0():
+    df = synthetic_ds(0.7, 0.05, 1.8, noise=0.002, seed=4)
+    r = fit_l1(df, gamma_eq=GAMMA, d1_m=D1, w=1.8, model="ds", conf=False, t0_window_s=0.0)
+    assert r.success and not r.values.loc["t0_s", "vary"] and r.values.loc["t0_s", "value"] == 0
+    assert r.nvarys == 3
+    dt = 1 / 250
+    r2 = fit_l1(df, gamma_eq=GAMMA, d1_m=D1, w=1.8, model="ds", conf=False)
+    assert abs(r2.values.loc["t0_s", "value"]) <= 2 * dt + 1e-12  # default window: 2 frames

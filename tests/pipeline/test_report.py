@@ -64,3 +64,13 @@ def test_write_is_atomic(tmp_path, result, monkeypatch):
         write_report(result, tmp_path / "rep", title="second")
     assert (out / "params.json").read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]  # no half-written leftovers
+
+
+def test_comparison_table_with_aic(tmp_path, result):
+    from dataclasses import replace
+
+    other = replace(result, model="vf", aic=result.aic + 50.0, bic=result.bic + 50.0)
+    out = write_report(result, tmp_path / "cmp", comparisons=[other])
+    md = (out / "report.md").read_text()
+    assert "## Model comparison" in md and "| vf |" in md and "AIC" in md
+    assert (out / "params_vf.json").is_file()
