@@ -181,3 +181,40 @@ def test_blow_up_raises_simulation_error_not_nan(monkeypatch):
     with pytest.raises(sim.SimulationError) as exc:
         sim.simulate("vf", sim.Params(seg_length=0.05), t_end=5.0)
     assert exc.value.quantity and 0 < exc.value.t < 5.0
+
+
+@pytest.mark.parametrize("model", ["vf", "vfst"])
+@pytest.mark.parametrize("drag", ["normal", "sum", "half"])
+def test_vectorised_rhs_matches_the_reference_path(model, drag):
+    from simulator.rhs import Dynamics
+
+    rng = np.random.default_rng(3)
+    d = Dynamics(Network.device(sim.Geometry(), 0.04),
+                 sim.Params(E_hat=0.8, mu_hat=0.6, vertex_drag=drag), model)
+    y = d.pack()
+    y = y + rng.normal(size=y.size) * np.r_[np.full(d.coord, 1e-3), np.full(d.nseg, 1e-4)]
+    a, b = d.rhs(y), d.rhs_reference(y)
+    assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(b))
+
+
+@pytest.mark.parametrize("model", ["vf", "vfst", "st"])
+def test_spectral_radius_bound_covers_the_true_radius(model):
+    """RKC's stage count rests on this bound: compare with the eigenvalues of a finite-difference
+    Jacobian at an early, strongly curved state."""
+    from simulator.films import run
+    from simulator.rhs import Dynamics
+
+    p = sim.Params(seg_length=0.06)
+    state = run(Network.device(sim.Geometry(), 0.06), p, model, t_end=0.02).network
+    d = Dynamics(state, p, model)
+    y = d.pack()
+    f = d.rhs(y)
+    J = np.empty((y.size, y.size))
+    for k in range(y.size):
+        e = 1e-7 * max(1.0, abs(y[k]))
+        yy = y.copy()
+        yy[k] += e
+        J[:, k] = (d.rhs(yy) - f) / e
+    true = float(np.max(np.abs(np.linalg.eigvals(J))))
+    bound = d.spectral_radius_bound(y)
+    assert true <= bound <= 6 * true, (true, bound)
