@@ -264,72 +264,48 @@ class Dynamics:
         local[tp.vp] = np.arange(self.nv)
         local[tp.ip] = self.nv + np.arange(self.nip)
         local[pins] = self.nv + self.nip + np.arange(len(pins))
-        self._pinx = self.net.X[pins, 0].copy()
-        self._piny = self.net.X[pins, 1].copy()
+        self._pinz = self.net.X[pins, 0] + 1j * self.net.X[pins, 1]
         self._sa, self._sb = local[tp.seg_a], local[tp.seg_b]
         self._out = np.empty(self.n)
 
     def _rhs_fast(self, y: np.ndarray) -> np.ndarray:
+        # Positions as complex numbers x + iy (a zero-copy view of the interleaved state).
         tp = self.topo
         c = self.coord
-        px = np.concatenate([y[0:c:2], self._pinx])
-        py = np.concatenate([y[1:c:2], self._piny])
-        sa, sb = self._sa, self._sb
-        dx = px[sb] - px[sa]
-        dy = py[sb] - py[sa]
-        l = np.sqrt(dx * dx + dy * dy)
-        ux, uy = dx / l, dy / l
+        z = np.concatenate([y[:c].view(np.complex128), self._pinz])
+        d = z[self._sb] - z[self._sa]
+        l = np.abs(d)
+        u = d / l
         N = y[c:]
-        if self.E == 0.0:
-            g = None
-        else:
-            g = 1.0 - self.E * np.log(N / l)
+        g = None if self.E == 0.0 else 1.0 - self.E * np.log(N / l)
         out = self._out
-        nv2 = 2 * self.nv
-        # vertices
-        if self.nv:
-            vs, sg = tp.v_seg, tp.v_sign
-            ex, ey = ux[vs] * sg, uy[vs] * sg
+        oz = out[:c].view(np.complex128)
+        nv = self.nv
+        if nv:
+            vs = tp.v_seg
+            e = u[vs] * tp.v_sign
             lv = l[vs]
-            if g is None:
-                Fx, Fy = ex.sum(axis=1), ey.sum(axis=1)
-            else:
-                gv = g[vs]
-                Fx, Fy = (gv * ex).sum(axis=1), (gv * ey).sum(axis=1)
+            F = (e if g is None else g[vs] * e).sum(axis=1)
             if self.drag == "normal":
+                # sum_i (l_i/2)(I - e_i e_i^T) v = F  <=>  (W v - S conj(v))/2 = F
                 w = 0.5 * lv
-                a = (w * (1.0 - ex * ex)).sum(axis=1)
-                b = -(w * ex * ey).sum(axis=1)
-                d = (w * (1.0 - ey * ey)).sum(axis=1)
-                det = a * d - b * b
-                out[0:nv2:2] = (d * Fx - b * Fy) / det
-                out[1:nv2:2] = (a * Fy - b * Fx) / det
+                W = w.sum(axis=1)
+                S = (w * e * e).sum(axis=1)
+                oz[:nv] = 2.0 * (W * F + S * F.conj()) / (W * W - (S * S.conj()).real)
             else:
-                k = (1.0 if self.drag == "sum" else 2.0) / lv.sum(axis=1)
-                out[0:nv2:2] = Fx * k
-                out[1:nv2:2] = Fy * k
-        # interior points
+                oz[:nv] = F * ((1.0 if self.drag == "sum" else 2.0) / lv.sum(axis=1))
         if self.nip:
             ip, inx = tp.ip_prev, tp.ip_next
-            upx, upy, unx, uny = ux[ip], uy[ip], ux[inx], uy[inx]
-            tx, ty = upx + unx, upy + uny
-            tn = np.sqrt(tx * tx + ty * ty)
-            tx /= tn
-            ty /= tn
+            up, un = u[ip], u[inx]
+            t = up + un
+            t /= np.abs(t)
             h = 0.5 * (l[ip] + l[inx])
-            if g is None:
-                Fx, Fy = unx - upx, uny - upy
-            else:
-                gp, gn = g[ip], g[inx]
-                Fx, Fy = gn * unx - gp * upx, gn * uny - gp * upy
-            Fn = (Fy * tx - Fx * ty) / h  # normal n = (-ty, tx)
-            Wx, Wy = -Fn * ty, Fn * tx
+            F = un - up if g is None else g[inx] * un - g[ip] * up
+            q = F * t.conj()  # (F.t) + i (F.n), n = i t
             if self.model == "vfst":
-                Ft = (Fx * tx + Fy * ty) / (self.mu * h)
-                Wx = Wx + Ft * tx
-                Wy = Wy + Ft * ty
-            out[nv2:c:2] = Wx
-            out[nv2 + 1:c:2] = Wy
+                oz[nv:] = t * (q.real / self.mu + 1j * q.imag) / h
+            else:
+                oz[nv:] = t * (1j * q.imag / h)
         if g is None or self.Dm == 0.0:
             out[c:] = 0.0
         else:
