@@ -191,9 +191,11 @@ _INTRO = ("Simulation figures of Zaccagnino, Audebert & Cox (Sections II-III), r
 
 
 def _cfg_line(config: FigureConfig) -> str:
+    from .sweepcache import code_version
+
     mode = "quick (reduced grids)" if config.quick else "full"
-    return f"Mode: {mode}; film models: segment length h = {config.h:g} d1; main model: " \
-           f"{config.model}."
+    return (f"Mode: {mode}; film models: segment length h = {config.h:g} d1; main model: "
+            f"{config.model}; simulator code version {code_version()} (hash of simulator/*.py).")
 
 
 def render_index_md(results: list[FigureResult], failed: dict[str, str],

@@ -168,10 +168,16 @@ def read_sweep_toml(path: str | os.PathLike) -> SweepSpec:
         Unreadable file, bad TOML, unknown table or key, or a malformed axis (naming the file
         and the key).
     """
-    import tomllib
-
     from .errors import InputError
 
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        try:
+            import tomli as tomllib
+        except ImportError:
+            raise InputError("reading TOML needs Python >= 3.11 or the tomli package",
+                             str(path), "pip install tomli") from None
     where = str(path)
     try:
         with open(path, "rb") as fh:

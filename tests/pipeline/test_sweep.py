@@ -288,3 +288,26 @@ def test_worker_with_other_code_version_is_not_cached(tmp_path, monkeypatch):
     monkeypatch.setattr(sw, "_run_task", real)
     again = _sweep(POINTS[:2], cache_dir=tmp_path)
     assert again.success.all() and again.attrs["n_computed"] == 2
+
+
+def test_cli_sweep_on_dask_address(tmp_path, capsys):
+    distributed = pytest.importorskip("distributed")
+    from pipeline.cli import main
+
+    out = tmp_path / "s.csv"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        rc = main(["sweep", "--model", "ds", "--E-hat", "0,1", "--dask",
+                   cluster.scheduler_address, "--no-progress", "--cache-dir",
+                   str(tmp_path / "c"), "-o", str(out)])
+    assert rc == 0
+    df = pd.read_csv(out)
+    local = _sweep([{"E_hat": 0.0}, {"E_hat": 1.0}], cache_dir=None)
+    assert list(df.t80) == list(local.t80) and list(df.key) == list(local.key)
+    import dask
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        rc = main(["sweep", "--model", "ds", "--E-hat", "1", "--dask", "tcp://127.0.0.1:9",
+                   "--no-progress", "--no-cache", "-o", str(out)])
+    assert rc == 2
+    assert "cannot reach the Dask scheduler" in capsys.readouterr().err
