@@ -181,6 +181,8 @@ class Detection:
     flags : tuple of str
         Quality flags (:data:`BAD_FLAGS` make the row not ok; ``short_l1`` and
         ``traced`` are informative).
+    pred_err_px : float
+        Distance between the predicted and the found vertices (px; NaN when traced).
     """
 
     phase: str
@@ -194,6 +196,7 @@ class Detection:
     centreline: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     branches: tuple = (None, None, None, None, None)
     flags: tuple = ()
+    pred_err_px: float = math.nan
 
     @property
     def ok(self) -> bool:
@@ -449,124 +452,155 @@ def _border_anchors(r, thr, ex, margin):
 # --------------------------------------------------------------------------- fitting
 def _fit_piece(ridge, x0, y0, origin, t, pred, a_lo, a_hi, band, app, exclude=(),
                centred=False):
-    """Fit one film piece from transverse ridge profiles; returns BranchFit or None.
+    """Fit one film piece (see :func:`_fit_pieces`); returns BranchFit or None."""
+    q = exclude[0] if exclude else None
+    return _fit_pieces(ridge, x0, y0, [(origin, t, pred, a_lo, a_hi, q)], band, app,
+                       centred)[0]
 
-    The ridge is sampled (bilinear, ``cv2.remap``) on a grid that follows the predicted curve:
-    1 px along the film, 0.5 px across it over +-``band``. In each row the film centre is the
-    weighted centroid of the ridge (minus its background level) within a window around the
-    row's peak; rows whose peak is below the threshold are dropped. All profile samples above
-    the background are used (no truncation at the threshold), so a symmetric profile gives an
-    unbiased centre. The centres are fitted with a weighted quadratic (line if short), then
-    refitted without the rows more than 3 robust sigmas off. ``centred``: the centroid window
-    is centred on the predicted curve (refinement passes) instead of on each row's peak (found
-    on profiles averaged over 5 rows along the film).
+
+def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False):
+    """Fit film pieces from transverse ridge profiles, all pieces at once.
+
+    Each spec is ``(origin, t, pred, a_lo, a_hi, exclude)`` with ``exclude`` None or
+    ``(point, radius)``. The ridge is sampled (bilinear, ``cv2.remap``) on a grid that follows
+    the predicted curve ``pred`` (polynomial coefficients in the piece's frame): 1 px along the
+    film, 0.5 px across it over +-``band``. In each row the film centre is found by a mean
+    shift of the background-subtracted profile inside a window of the film's width (its fixed
+    point is the centre of a symmetric profile, whatever the noise in the window); rows whose
+    peak (on 5-row averages) is below the threshold are dropped, and a piece whose film does
+    not run through at least half of its usable rows is rejected (None). ``centred``: the
+    window starts on the predicted curve (refinement) instead of on each row's peak. The row
+    centres are then fitted by :func:`_poly_fit`.
     """
     import cv2
 
-    if a_hi - a_lo < 3.0:
-        return None
-    n = np.array([-t[1], t[0]])
-    A = np.arange(a_lo, a_hi + 1e-9, 1.0)
+    K = len(specs)
+    out = [None] * K
+    live = [k for k, sp in enumerate(specs) if sp[4] - sp[3] >= 3.0]
+    if not live:
+        return out
+    specs = [specs[k] for k in live]
+    K = len(specs)
+    n_a = int(max(math.floor(sp[4] - sp[3]) + 1 for sp in specs))
     Bo = np.arange(-band, band + 1e-9, 0.5)
-    bp = np.polyval(np.asarray(pred, float)[::-1], A)
-    ox, oy = origin[0] - x0, origin[1] - y0
-    cx = ox + A * t[0] + bp * n[0]
-    cy = oy + A * t[1] + bp * n[1]
-    X = (cx[:, None] + Bo[None, :] * n[0]).astype(np.float32)
-    Y = (cy[:, None] + Bo[None, :] * n[1]).astype(np.float32)
-    v = cv2.remap(ridge, X, Y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                  borderValue=float(app.base))
-    v = v - np.float32(app.base)
+    nb = len(Bo)
+    step = np.arange(n_a, dtype=float)
+    A = np.array([sp[3] for sp in specs])[:, None] + step[None, :]
+    valid = A <= np.array([sp[4] for sp in specs])[:, None] + 1e-9
+    O = np.array([sp[0] for sp in specs], float) - [x0, y0]
+    T = np.array([sp[1] for sp in specs], float)
+    N = np.c_[-T[:, 1], T[:, 0]]
+    Cp = np.zeros((K, NC))
+    for k, sp in enumerate(specs):
+        c = np.asarray(sp[2], float)
+        Cp[k, :len(c)] = c
+    bp = Cp[:, 0:1] + A * (Cp[:, 1:2] + A * (Cp[:, 2:3] + A * Cp[:, 3:4]))
+    cx = O[:, 0:1] + A * T[:, 0:1] + bp * N[:, 0:1]
+    cy = O[:, 1:2] + A * T[:, 1:2] + bp * N[:, 1:2]
+    X = (cx[:, :, None] + Bo[None, None, :] * N[:, 0, None, None]).astype(np.float32)
+    Y = (cy[:, :, None] + Bo[None, None, :] * N[:, 1, None, None]).astype(np.float32)
+    v = cv2.remap(ridge, X.reshape(K * n_a, nb), Y.reshape(K * n_a, nb), cv2.INTER_LINEAR,
+                  borderMode=cv2.BORDER_CONSTANT, borderValue=float(app.base))
+    v = v.reshape(K, n_a, nb) - np.float32(app.base)
     h, w = ridge.shape
-    inside = ((cx >= band) & (cx <= w - 1 - band) & (cy >= band) & (cy <= h - 1 - band))
-    cs = np.cumsum(np.vstack([np.zeros((1, v.shape[1]), v.dtype), v]), axis=0)
-    k = min(2, (len(A) - 1) // 2)
-    lo = np.clip(np.arange(len(A)) - k, 0, len(A))
-    hi = np.clip(np.arange(len(A)) + k + 1, 0, len(A))
-    vs = (cs[hi] - cs[lo]) / (hi - lo)[:, None]
+    inside = (cx >= band) & (cx <= w - 1 - band) & (cy >= band) & (cy <= h - 1 - band)
+    # 5-row running mean along the film (for the peaks and the row backgrounds)
+    cs = np.concatenate([np.zeros((K, 1, nb), v.dtype), np.cumsum(v, axis=1)], axis=1)
+    kk = min(2, (n_a - 1) // 2)
+    lo = np.clip(np.arange(n_a) - kk, 0, n_a)
+    hi = np.clip(np.arange(n_a) + kk + 1, 0, n_a)
+    vs = (cs[:, hi] - cs[:, lo]) / (hi - lo)[None, :, None]
     hw = 0.5 * app.width_px + 1.5
-    rows = np.arange(len(A))
-    if centred:
-        j = np.full(len(A), int(np.argmin(np.abs(Bo))))
-        inwin = np.abs(Bo) <= hw
-        peak = np.where(inwin[None, :], vs, -np.inf).max(axis=1)
-    else:
-        j = np.argmax(vs, axis=1)
-        peak = vs[rows, j]
-    usable = inside.copy()
-    for q, rr in exclude:
-        usable &= (cx + x0 - q[0]) ** 2 + (cy + y0 - q[1]) ** 2 > rr * rr
-    good = usable & (peak > (app.threshold - app.base))
-    if good.sum() < max(4, 0.5 * usable.sum()):
-        return None  # the film does not run through most of the window: not this film
-    # local background of each row from the samples beyond the film (5-row averages)
-    dist = np.abs(Bo[None, :] - Bo[j][:, None])
-    outer = dist > hw + 1.5
-    n_out = outer.sum(axis=1)
-    base_row = np.where(n_out > 0, (vs * outer).sum(axis=1) / np.maximum(n_out, 1), 0.0)
-    vv = np.clip(v - base_row[:, None], 0.0, None)[good]
-    Bg = Bo[None, :]
-    # per-row mean shift: the window follows the centroid, so its fixed point is the centre
-    # of the (symmetric) film profile whatever the noise inside the window
-    m = Bo[j][good].astype(float)
-    for _ in range(4):
-        om = np.clip(hw + 0.5 - np.abs(Bg - m[:, None]) * 1.0, 0.0, 1.0)
+    cen_k = np.array([bool(sp[6]) if len(sp) > 6 else bool(centred) for sp in specs])
+    j = np.argmax(vs, axis=2)
+    peak = np.take_along_axis(vs, j[:, :, None], axis=2)[:, :, 0]
+    if cen_k.any():
+        j0 = int(np.argmin(np.abs(Bo)))
+        pk0 = np.where((np.abs(Bo) <= hw)[None, None, :], vs, -np.inf).max(axis=2)
+        j = np.where(cen_k[:, None], j0, j)
+        peak = np.where(cen_k[:, None], pk0, peak)
+    usable = inside & valid
+    for k, sp in enumerate(specs):
+        if sp[5] is not None:
+            q, rr = sp[5]
+            usable[k] &= (cx[k] + x0 - q[0]) ** 2 + (cy[k] + y0 - q[1]) ** 2 > rr * rr
+    thr = app.threshold - app.base
+    good = usable & (peak > thr)
+    mj = Bo[j]
+    outer = np.abs(Bo[None, None, :] - mj[:, :, None]) > hw + 1.5
+    n_out = outer.sum(axis=2)
+    base_row = (vs * outer).sum(axis=2) / np.maximum(n_out, 1)
+    vv = np.clip(v - base_row[:, :, None], 0.0, None)
+    m = mj.astype(float)
+    for _ in range(3):
+        om = np.clip(hw + 0.5 - np.abs(Bo[None, None, :] - m[:, :, None]), 0.0, 1.0)
         wts = om * vv
-        W = wts.sum(axis=1)
-        m = np.where(W > 0, (wts * Bg).sum(axis=1) / np.where(W > 0, W, 1.0), m)
-    ok = W > 0.25 * (app.threshold - app.base)
-    if ok.sum() < 4:
-        return None
-    wts, W = wts[ok], W[ok]
-    cen = (wts * Bg).sum(axis=1) / W
-    var = (wts * Bg * Bg).sum(axis=1) / W - cen * cen
-    Ag = A[good][ok]
-    Bc = bp[good][ok] + cen
-    amp = peak[good][ok]
+        W = wts.sum(axis=2)
+        m = np.where(W > 0, (wts * Bo).sum(axis=2) / np.where(W > 0, W, 1.0), m)
+    cen = m
+    var = (wts * Bo * Bo).sum(axis=2) / np.where(W > 0, W, 1.0) - cen * cen
+    ok = good & (W > 0.25 * thr)
+    n_good = good.sum(axis=1)
+    n_use = usable.sum(axis=1)
+    for k, sp in enumerate(specs):
+        if n_good[k] < max(4, 0.5 * n_use[k]):
+            continue  # the film does not run through most of the window: not this film
+        r = ok[k]
+        if r.sum() < 4:
+            continue
+        out[live[k]] = _poly_fit(A[k, r], bp[k, r] + cen[k, r], W[k, r], peak[k, r],
+                                 var[k, r], sp[0], sp[1], app)
+    return out
+
+
+def _poly_fit(Ag, Bc, W, amp, var, origin, t, app):
+    """Weighted polynomial fit of row centres ``Bc(Ag)``: degree 1..3, the lowest the data do
+    not reject (F-test, ~1 %), after dropping rows more than 3 robust sigmas off."""
     span = float(Ag[-1] - Ag[0])
     max_deg = 3 if (len(Ag) >= 16 and span >= 15.0) else 2 if (len(Ag) >= 8 and span >= 8.0) \
         else 1
-    # polynomial in a/scale for conditioning; coefficients converted back below
-    sc = max(span, 1.0)
+    sc = max(span, 1.0)  # polynomial in a/sc for conditioning
+    X4 = np.vander(Ag / sc, max_deg + 1, increasing=True)
 
-    def wls(deg, sel):
-        Xm = np.vander(Ag[sel] / sc, deg + 1, increasing=True)
-        XtW = Xm.T * W[sel]
+    def moments(sel):
+        Xw = X4[sel].T * W[sel]
+        return Xw @ X4[sel], Xw @ Bc[sel], float(W[sel] @ (Bc[sel] ** 2))
+
+    def solve(M, y, deg):
         try:
-            Minv = np.linalg.inv(XtW @ Xm)
+            return np.linalg.solve(M[:deg + 1, :deg + 1], y[:deg + 1])
         except np.linalg.LinAlgError:
             return None
-        c = Minv @ (XtW @ Bc[sel])
-        res = Bc[sel] - Xm @ c
-        return c, Minv, res
 
     sel = np.ones(len(Ag), bool)
-    fit = wls(max_deg, sel)
-    if fit is None:
+    M, y, bb = moments(sel)
+    c = solve(M, y, max_deg)
+    if c is None:
         return None
-    res = fit[2]
-    mad = 1.4826 * float(np.median(np.abs(res)))
-    keep = np.abs(res) <= max(3.0 * mad, 0.05)
-    if keep.sum() >= max_deg + 3:
+    res = Bc - X4[:, :max_deg + 1] @ c
+    ares = np.abs(res)
+    sig = 1.2533 * float(ares.mean())  # mean absolute deviation -> sigma (Gaussian)
+    keep = ares <= max(3.0 * sig, 0.05)
+    if keep.sum() >= max_deg + 3 and not keep.all():
         sel = keep
-    # lowest degree the data do not reject (F-test at ~1 %), from 1 up to max_deg
+        M, y, bb = moments(sel)
+    n = int(sel.sum())
     best = None
     for deg in range(1, max_deg + 1):
-        f = wls(deg, sel)
-        if f is None:
-            continue
-        rss = float((W[sel] * f[2] ** 2).sum())
-        dof = int(sel.sum()) - (deg + 1)
-        if dof < 1:
+        c = solve(M, y, deg)
+        dof = n - (deg + 1)
+        if c is None or dof < 1:
             break
-        if best is not None:
-            F = (best[3] - rss) / max(rss / dof, 1e-300)
-            if F < 7.0:
-                break
-        best = (deg, f, dof, rss)
+        rss = max(bb - float(c @ y[:deg + 1]), 0.0)
+        if best is not None and (best[2] - rss) / max(rss / dof, 1e-300) < 7.0:
+            break
+        best = (deg, c, rss, dof)
     if best is None:
         return None
-    deg, (c, Minv, res), dof, rss = best
+    deg, c, _, dof = best
+    res = (Bc - X4[:, :deg + 1] @ c)[sel]
+    Wsel = W[sel]
+    rss = float(Wsel @ (res * res))
     s0 = rss / dof
     # rows are correlated (image blur, pre-smoothing, bilinear sampling): inflate the variance
     # by 1 + 2 sum_k rho_k over lags 1..4 (positive rho_k only)
@@ -577,17 +611,21 @@ def _fit_piece(ridge, x0, y0, origin, t, pred, a_lo, a_hi, band, app, exclude=()
             rho = float(res[lag:] @ res[:-lag]) / r0 if r0 > 0 else 0.0
             infl += 2.0 * max(rho, 0.0)
         s0 *= infl
+    try:
+        Minv = np.linalg.inv(M[:deg + 1, :deg + 1])
+    except np.linalg.LinAlgError:
+        return None
     D = np.diag(sc ** -np.arange(deg + 1, dtype=float))
     coef = np.zeros(NC)
     coef[:deg + 1] = D @ c
     C3 = np.zeros((NC, NC))
     C3[:deg + 1, :deg + 1] = s0 * (D @ Minv @ D)
-    Ag, W, amp, var = Ag[sel], W[sel], amp[sel], var[sel]
+    Ag = Ag[sel]
     return BranchFit(origin=np.array(origin, float), t=np.array(t, float), coef=coef,
                      cov=C3, a_lo=float(Ag[0]), a_hi=float(Ag[-1]), n_bins=int(len(Ag)),
-                     width_px=float(math.sqrt(12.0 * max(float(var.mean()), 0.0))),
-                     amplitude=float(amp.mean()) + app.base,
-                     rms_px=float(math.sqrt(rss / W.sum())))
+                     width_px=float(math.sqrt(12.0 * max(float(var[sel].mean()), 0.0))),
+                     amplitude=float(amp[sel].mean()) + app.base,
+                     rms_px=float(math.sqrt(rss / Wsel.sum())))
 
 
 def _solve_vertex(fits, x0, floor_var=1e-4):
@@ -636,6 +674,7 @@ class _Prior:
     tangents: np.ndarray       # (4, 2) lateral film tangents at their vertex (towards pins)
     curv: np.ndarray           # (4,) c2 of the lateral fits
     tol: float                 # search band half-width (px)
+    stable: bool = False       # tracking good enough for a single narrow pass
 
 
 def _prior_from_detection(prior: Detection, before: Detection | None, app: Appearance):
@@ -657,7 +696,9 @@ def _prior_from_detection(prior: Detection, before: Detection | None, app: Appea
     move = 0.0 if before is None or not before.found else float(
         np.max(np.linalg.norm(prior.vertices - before.vertices, axis=1)))
     tol = max(2.0 * app.width_px + 2.0, 4.0) + 0.5 * move
-    return _Prior(prior.phase, V, tang, curv, tol)
+    stable = bool(math.isfinite(prior.pred_err_px)
+                  and prior.pred_err_px < 0.15 * (0.5 * app.width_px + 5.0))
+    return _Prior(prior.phase, V, tang, curv, tol, stable)
 
 
 def _init_prior(frame, cal, app, ex):
@@ -832,28 +873,37 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
     fits = [None] * 4
     central = None
     cov = np.full((2, 2, 2), np.nan)
-    schedule = ["wide", "narrow"]
+    schedule = ["narrow"] if pr.stable else ["wide", "narrow"]
+    V_pred = V.copy()
     it = -1
     while it + 1 < len(schedule) and it < 8:
         it += 1
         wide = schedule[it] == "wide"
         vidx = _POST_V if phase == "post" else _PRE_V
         band = tol if wide else 0.5 * app.width_px + 5.0
+        specs = []
         for k in range(4):
-            v = V[vidx[k]]
-            other = V[1 - vidx[k]]
+            v = V[vidx[k]].copy()
+            other = V[1 - vidx[k]].copy()
             a_lo, a_hi = _window(app, cal, k, v, tang[k], frame.shape)
             if wide or fits[k] is None:
                 pred = (0.0, 0.0, curv[k])
-                o, t = v, tang[k]
+                o, t = v, tang[k].copy()
             else:
                 f = fits[k]
                 o, t = f.origin, f.t
                 pred = tuple(f.coef)
                 a_v, _ = f.local(v)
                 a_lo, a_hi = a_lo + a_v, a_hi + a_v
-            fits[k] = _fit_piece(r, x0, y0, o, t, pred, a_lo, a_hi, band, app,
-                                 exclude=((other, app.a_min),), centred=not wide)
+            specs.append((o, t, pred, a_lo, a_hi, (other, app.a_min), not wide))
+        Lp = float(np.linalg.norm(V[1] - V[0]))
+        batch_central = not wide and Lp > 2 * app.a_min + 4.0
+        if batch_central:  # the central film from the predicted vertices, in the same batch
+            specs.append((V[0].copy(), (V[1] - V[0]) / Lp, (0.0, 0.0, 0.0), app.a_min,
+                          Lp - app.a_min, None, False))
+        got = _fit_pieces(r, x0, y0, specs, band, app)
+        fits = got[:4]
+        central_pred = got[4] if batch_central else None
         if sum(f is not None for f in fits) < 3:
             return Detection(phase="none", flags=("no_films",), branches=tuple(fits) + (None,))
         # topology from the lateral films
@@ -878,12 +928,13 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
               and np.max(np.linalg.norm(Vn - V, axis=1)) > 0.5 * band):
             # the vertices moved far from the prediction: search again around the new place
             schedule = schedule[:it + 1] + ["wide"] + schedule[it + 1:]
+        phase_before = phase
         phase, V = new_phase, Vn
         vidx = _POST_V if phase == "post" else _PRE_V
         # central film between the vertices (new film after the T1, old film before)
         Lc = float(np.linalg.norm(V[1] - V[0]))
-        central = None
-        if Lc > 2 * app.a_min + 4.0:
+        central = central_pred if phase == phase_before else None
+        if central is None and Lc > 2 * app.a_min + 4.0:
             tc = (V[1] - V[0]) / Lc
             central = _fit_piece(r, x0, y0, V[0], tc, (0.0, 0.0, 0.0), app.a_min,
                                  Lc - app.a_min, max(band, 2.5 * app.width_px) if wide else band,
@@ -904,6 +955,7 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
                 tang[k] = f.tangent_at(a)
                 curv[k] = f.coef[2]
     # outputs
+    perr = float(np.max(np.linalg.norm(V - V_pred, axis=1)))
     flags = []
     if phase == "pre":
         flags.append("pre_t1")
@@ -932,10 +984,12 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         if central is None:
             flags.append("short_l1")
         return Detection(phase="post", vertices=V, vertex_cov=cov, l1_px=Lc, l1_arc_px=arc,
+                         pred_err_px=perr,
                          l1_err_px=err, signed_l1_px=float((V[1] - V[0]) @ ex), centreline=cl,
                          branches=tuple(fits) + (central,), flags=tuple(flags))
     XL, _ = _solve_vertex([fits[0], fits[1]], V.mean(0))
     XR, _ = _solve_vertex([fits[2], fits[3]], V.mean(0))
     signed = float((XR - XL) @ ex) if XL is not None and XR is not None else math.nan
     return Detection(phase="pre", vertices=V, vertex_cov=cov, l_old_px=Lc, signed_l1_px=signed,
+                     pred_err_px=perr,
                      centreline=cl, branches=tuple(fits) + (central,), flags=tuple(flags))
