@@ -86,8 +86,7 @@ class Dynamics:
             self._nf = nf
             self._ip_film = tp.seg_film[tp.ip_next]
             self._st_setup()
-        if model != "st":
-            self._setup_fast()
+        self._setup_fast()
         # scale of each state component for the error norm
         h = np.concatenate([n for n in net.N]) if self.nseg else np.zeros(0)
         self.scale = np.concatenate([np.ones(self.coord), np.full(self.nseg, max(np.mean(h), 1e-12))
@@ -267,6 +266,14 @@ class Dynamics:
         self._pinz = self.net.X[pins, 0] + 1j * self.net.X[pins, 1]
         self._sa, self._sb = local[tp.seg_a], local[tp.seg_b]
         self._out = np.empty(self.n)
+        if self.model == "st":
+            # node array = [vertices, pins]; interior points between their film's end nodes
+            node = np.full(tp.n_points, -1)
+            node[tp.vp] = np.arange(self.nv)
+            node[pins] = self.nv + np.arange(len(pins))
+            self._ipA, self._ipB = node[tp.ip_A], node[tp.ip_B]
+            self._fA, self._fB = node[self._fa], node[self._fb]
+            self._zeros_pins = np.zeros(len(pins), dtype=np.complex128)
 
     def _rhs_fast(self, y: np.ndarray) -> np.ndarray:
         # Positions as complex numbers x + iy (a zero-copy view of the interleaved state).
@@ -312,10 +319,60 @@ class Dynamics:
             out[c:] = self.transfer(g, l)
         return out.copy()
 
+    def _rhs_fast_st(self, y: np.ndarray) -> np.ndarray:
+        tp = self.topo
+        nv, c = self.nv, self.coord
+        nv2 = 2 * nv
+        zn = np.concatenate([y[:nv2].view(np.complex128), self._pinz])  # nodes
+        f = y[nv2:c]
+        zA, zB = zn[self._ipA], zn[self._ipB]
+        chord = zB - zA
+        z = np.concatenate([zn[:nv], zA + f * chord, self._pinz])
+        d = z[self._sb] - z[self._sa]
+        l = np.abs(d)
+        u = d / l
+        N = y[c:]
+        g = 1.0 - self.E * np.log(N / l) if self.E != 0.0 else np.ones_like(l)
+        out = self._out
+        if nv:
+            vs = tp.v_seg
+            e = u[vs] * tp.v_sign
+            lv = l[vs]
+            F = (g[vs] * e).sum(axis=1)
+            if self.drag == "normal":
+                cf = zn[self._fB] - zn[self._fA]
+                Lf = np.abs(cf)
+                tf = cf / Lf
+                tx, ty = tf.real, tf.imag
+                nn = np.stack([1 - tx * tx, -tx * ty, -tx * ty, 1 - ty * ty])
+                fi = self._K_film
+                K = np.bincount(self._K_idx, self._K_coef * Lf[fi] * nn[self._K_pq, fi],
+                                minlength=4 * nv * nv).reshape(nv2, nv2)
+                rhsF = np.empty(nv2)
+                rhsF[0::2], rhsF[1::2] = F.real, F.imag
+                out[:nv2] = np.linalg.solve(K, rhsF)
+            else:
+                V = F * ((1.0 if self.drag == "sum" else 2.0) / lv.sum(axis=1))
+                out[0:nv2:2], out[1:nv2:2] = V.real, V.imag
+            Vn = np.concatenate([out[:nv2].view(np.complex128), self._zeros_pins])
+        else:
+            Vn = self._zeros_pins
+        if self.nip:
+            L = np.abs(chord)
+            t = chord / L
+            h = 0.5 * (l[tp.ip_prev] + l[tp.ip_next])
+            vt = (g[tp.ip_next] - g[tp.ip_prev]) / (self.mu * h)
+            rigid = (1 - f) * Vn[self._ipA] + f * Vn[self._ipB]
+            out[nv2:c] = (vt - (rigid * t.conj()).real) / L
+        out[c:] = self.transfer(g, l) if (self.Dm != 0.0 and self.E != 0.0) else 0.0
+        return out.copy()
+
     def rhs(self, y: np.ndarray) -> np.ndarray:
         """dy/dt."""
         if self.model != "st":
             return self._rhs_fast(y)
+        if self.drag in ("normal", "sum", "half"):
+            return self._rhs_fast_st(y)
         V, W, dN, fdot = self.velocities(y)
         if self.model == "st":
             return np.concatenate([V.ravel(), fdot, dN])

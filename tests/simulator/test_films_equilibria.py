@@ -218,3 +218,16 @@ def test_spectral_radius_bound_covers_the_true_radius(model):
     true = float(np.max(np.abs(np.linalg.eigvals(J))))
     bound = d.spectral_radius_bound(y)
     assert true <= bound <= 6 * true, (true, bound)
+
+
+@pytest.mark.parametrize("drag", ["normal", "sum", "half"])
+def test_vectorised_st_rhs_matches_the_reference_path(drag):
+    from simulator.rhs import Dynamics
+
+    rng = np.random.default_rng(4)
+    d = Dynamics(Network.device(sim.Geometry(), 0.04),
+                 sim.Params(E_hat=0.8, mu_hat=0.6, vertex_drag=drag), "st")
+    y = d.pack()
+    y = y + rng.normal(size=y.size) * np.r_[np.full(d.coord, 1e-3), np.full(d.nseg, 1e-4)]
+    a, b = d.rhs(y), d.rhs_reference(y)
+    assert np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(b))
