@@ -246,6 +246,7 @@ def verdicts_r1(summ, curv) -> list[Verdict]:
         r"the same film.",
         r"increasing the value of $ \hat{\mu} $ slows down the relaxation, reducing the "
         r"variation in film lengths",
+        r"Fig.~\ref{r1a} shows the remarkable lack of stretch of both films.",
     ]
     if not summ.success.all():
         return _failed_verdicts(summ, claims)
@@ -281,6 +282,13 @@ def verdicts_r1(summ, curv) -> list[Verdict]:
     out.append(Verdict(claims[4], "t80 increasing with mu_hat; final growth l1_final - l0 "
                        "decreasing with mu_hat",
                        f"t80 = {_fmt(s.t80)}; l1_final - l0 = {_fmt(growth)}", st))
+    import simulator
+
+    plateau = simulator.Geometry().l1_equilibrium_estimate() - _l0()
+    frac = growth / plateau
+    out.append(Verdict(claims[5], "growth of l1 as a fraction of its growth to Plateau's "
+                       "equilibrium, (l1_final - l0) / (l1_Plateau - l0); agrees below 0.2",
+                       f"{_fmt(frac, 3)}", status_of(bool(np.all(frac < 0.2)))))
     return out
 
 

@@ -138,6 +138,9 @@ def test_fig_r1_no_transfer(written, cache):
     assert S._increasing(s.t80)
     v = _verdicts(results, "fig_r1")
     assert v[0].status == F.AGREES and v[4].status == F.PARTLY
+    plateau = math.sqrt(3) - 1 / math.sqrt(3)
+    assert (s.l1_final - S._l0() < 0.2 * (plateau - S._l0())).all()  # "lack of stretch"
+    assert v[5].status == F.AGREES
 
 
 def test_fig_r2_transfer_plateau_and_conservation(written):
