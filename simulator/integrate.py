@@ -246,7 +246,7 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
             if snapshot is not None:
                 log.snapshots.append(snapshot(t, dyn.net.with_state(X, N)))
         # ---- topology changes between steps
-        if remeshing:
+        if remeshing and dyn.needs_topology_change(X, l_min, l_max, t1_length):
             cur = dyn.net.with_state(X, N)
             changed = False
             i = find_t1(cur, t1_length)

@@ -183,9 +183,18 @@ class Network:
         """Same topology with new positions and molecules (``N_flat`` in film order)."""
         out, k = [], 0
         for n in self.N:
-            out.append(N_flat[k:k + len(n)].copy())
+            out.append(np.array(N_flat[k:k + len(n)], dtype=float))
             k += len(n)
-        return Network(X=X, kind=self.kind, films=self.films, N=tuple(out), names=self.names)
+        X = np.array(X, dtype=float)
+        if X.shape != self.X.shape or not np.all(np.isfinite(X)) or not all(
+                np.all(n > 0) for n in out):
+            return Network(X=X, kind=self.kind, films=self.films, N=tuple(out),
+                           names=self.names)  # full validation (raises)
+        new = object.__new__(Network)  # same, already validated topology: skip the checks
+        for name, value in (("X", X), ("kind", self.kind), ("films", self.films),
+                            ("N", tuple(out)), ("names", self.names)):
+            object.__setattr__(new, name, value)
+        return new
 
 
 @dataclass(frozen=True)

@@ -87,6 +87,12 @@ class Dynamics:
             self._ip_film = tp.seg_film[tp.ip_next]
             self._st_setup()
         self._setup_fast()
+        nseg_film = np.diff(tp.film_start)
+        self._multi = nseg_film[tp.seg_film] > 1
+        kind = net.kind
+        self._t1_segs = np.array([tp.film_start[i] for i, f in enumerate(net.films)
+                                  if len(f) == 2 and kind[f[0]] == 2 and kind[f[1]] == 2],
+                                 dtype=np.int64)
         # scale of each state component for the error norm
         h = np.concatenate([n for n in net.N]) if self.nseg else np.zeros(0)
         self.scale = np.concatenate([np.ones(self.coord), np.full(self.nseg, max(np.mean(h), 1e-12))
@@ -254,6 +260,17 @@ class Dynamics:
         fdot = (vt - np.einsum("ij,ij->i", rigid, t)) / L
         W = rigid + (fdot * L)[:, None] * t
         return V, W, self.transfer(g, l), fdot
+
+    def needs_topology_change(self, X: np.ndarray, l_min: float, l_max: float,
+                              t1_length: float) -> bool:
+        """True if a segment is outside [l_min, l_max] (l_min only in films of several
+        segments) or a single-segment film joining two vertices is shorter than t1_length."""
+        tp = self.topo
+        d = X[tp.seg_b] - X[tp.seg_a]
+        l = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2)
+        if np.any(l > l_max) or np.any(l[self._multi] < l_min):
+            return True
+        return bool(np.any(l[self._t1_segs] < t1_length))
 
     def _setup_fast(self):
         """Index arrays of the vectorised vf/vfst right-hand side (x and y kept apart)."""
