@@ -127,4 +127,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    # run_all.py runs this file with its own argv (benchmark names): use the defaults then
+    own = Path(sys.argv[0]).name == Path(__file__).name
+    sys.exit(main(sys.argv[1:] if own else []))
