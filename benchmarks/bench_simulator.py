@@ -38,7 +38,12 @@ def _time(fn, repeat: int):
     return statistics.median(wall), statistics.median(cpu), out
 
 
-def timings(repeat: int, sweep: bool) -> None:
+def _t80(args):
+    m, E = args
+    return sim.simulate("vfst", sim.Params(E_hat=E, mu_hat=m)).time_to_fraction(0.8)
+
+
+def timings(repeat: int, sweep: bool, jobs: int = 1) -> None:
     print(f"load average before: {os.getloadavg()}")
     for model in ("vfst", "vf", "st"):
         w, c, r = _time(lambda m=model: sim.simulate(m, sim.Params(E_hat=1.0, mu_hat=1.0)),
@@ -49,13 +54,19 @@ def timings(repeat: int, sweep: bool) -> None:
         mus = np.linspace(0.1, 1.0, 10)
         Es = np.linspace(0.1, 2.0, 10)
 
+        grid = [(m, E) for m in mus for E in Es]
+
         def run_sweep():
-            return [sim.simulate("vfst", sim.Params(E_hat=E, mu_hat=m)).time_to_fraction(0.8)
-                    for m in mus for E in Es]
+            if jobs == 1:
+                return [_t80(a) for a in grid]
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(jobs) as ex:
+                return list(ex.map(_t80, grid, chunksize=5))
 
         w, c, t80s = _time(run_sweep, 1)
-        print(f"vfst 10 x 10 sweep (serial): wall {w:.1f} s, cpu {c:.1f} s; "
-              f"t80 range {min(t80s):.3f} .. {max(t80s):.3f}")
+        print(f"vfst 10 x 10 sweep ({jobs} process(es)): wall {w:.1f} s, cpu of this process "
+              f"{c:.1f} s; t80 range {min(t80s):.3f} .. {max(t80s):.3f}")
     print(f"load average after: {os.getloadavg()}")
 
 
@@ -90,10 +101,11 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--no-sweep", action="store_true")
     ap.add_argument("--accuracy", action="store_true")
+    ap.add_argument("--jobs", type=int, default=1, help="processes for the sweep")
     args = ap.parse_args(argv)
     print(f"machine: {platform.machine()} cores={os.cpu_count()} "
           f"python={platform.python_version()} numpy={np.__version__}")
-    timings(args.repeat, not args.no_sweep)
+    timings(args.repeat, not args.no_sweep, args.jobs)
     if args.accuracy:
         accuracy()
     return 0

@@ -25,8 +25,8 @@ def simulate(model: str = "vfst", params: Params | None = None,
     geometry : Geometry, optional
         Pins and initial new-film length (default ``Geometry()``: w = sqrt(3), l0 = 0.05).
     t_end : float, optional
-        Stop at this dimensionless time. If None, run until equilibrium (max point speed below
-        ``eq_tol``; for DS, |dl1/dt| < ``eq_tol``) or ``t_max``.
+        Stop at this dimensionless time. If None, run until equilibrium (max point speed and
+        max |dN/dt| below ``eq_tol``; for DS, |dl1/dt| < ``eq_tol``) or ``t_max``.
     snapshot_times : sequence of float
         Times at which to keep film shapes (:class:`~simulator.result.Snapshot`).
     eq_tol : float
