@@ -244,3 +244,15 @@ def test_cli_figures_quick_subset(tmp_path, cache, capsys):
     assert "fig_r3:" in err and "2/2 figures" in err
     assert main(["figures", "--only", "fig_x", "-o", str(out)]) == 2
     assert "unknown figures" in capsys.readouterr().err
+
+
+def test_verdicts_discriminate_models(tmp_path):
+    # the reconstructed DS model keeps Gamma = 1 on the lateral films and ignores mu_hat, so
+    # the VF+ST claims of fig_r2 / fig_E1 must come out as disagreements, not agreements
+    cfg = F.FigureConfig(quick=True, model="ds", cache_dir=tmp_path, n_workers=1,
+                         progress=False)
+    r2 = F.build_figure("fig_r2", cfg)
+    assert [v.status for v in r2.verdicts][:2] == [F.DISAGREES, F.DISAGREES]
+    e1 = F.build_figure("fig_E1", cfg)
+    assert e1.verdicts[0].status == F.DISAGREES  # DS: t80 independent of mu_hat, falls with E
+    assert e1.data.model.eq("ds").all()
