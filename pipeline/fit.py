@@ -1013,14 +1013,16 @@ def _reading(model, vdf, derived, correl, region, names, method) -> list[str]:
                                  f"{half / (s / v):.1f} times wider than the linear stderr: "
                                  f"the chi2 surface is not quadratic; quote the interval.")
     if method == "paper":
-        notes.append("method 'paper': T_lambda follows from the criterion; the uncertainties "
+        notes.append("method 'paper': T_lambda follows from the criterion; the stderr values "
                      "combine the covariance of the shape parameters with the timing noise of "
-                     "the criterion crossing (propagated by refitting).")
+                     "the criterion crossing (propagated by refitting), but the profile region "
+                     "is conditional on that crossing time and on t0 = 0, so it is too narrow; "
+                     "prefer the joint method for intervals.")
     return notes
 
 
 # ----------------------------------------------------------------------------- public API
-def _make_surrogate(model, w, l0, sim_params, bounds, surrogate, cache_dir):
+def _make_surrogate(model, w, l0, sim_params, bounds, surrogate, cache_dir, progress=False):
     from simulator import Geometry
 
     from .surrogate import CurveSurrogate
@@ -1033,7 +1035,7 @@ def _make_surrogate(model, w, l0, sim_params, bounds, surrogate, cache_dir):
         raise InputError(str(exc), "geometry", "check --d2/--d1 (w = d2/d1) and l0") from None
     try:
         return CurveSurrogate(model, geom, sim_params=sim_params, bounds=bounds,
-                              cache_dir=cache_dir)
+                              cache_dir=cache_dir, progress=progress)
     except ValueError as exc:
         raise InputError(str(exc), "simulator options") from None
 
@@ -1127,7 +1129,7 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
     d1 = _check_positive("d1", d1_m, "--d1")
     w = _check_positive("w", w, "--d2/--d1")
     t, y, sigma, scale, unit, n_drop, pl = _prepare(table, d1_m=d1, w=w, where=where)
-    sur = _make_surrogate(key, w, l0, sim_params, bounds, surrogate, cache_dir)
+    sur = _make_surrogate(key, w, l0, sim_params, bounds, surrogate, cache_dir, progress)
     run = _Run(t=t, y=y, sigma=sigma, scale=scale, unit=unit, d1_m=d1, w=w, surrogate=sur,
                n_dropped=n_drop, plateau=pl)
     inputs = {"gamma_eq": g, "d1_m": d1, "w": w, "l0": float(l0), "criterion": crit,
@@ -1178,7 +1180,7 @@ def fit_global(tables: Sequence, *, ws: Sequence[float], gamma_eq: float,
         wi = _check_positive("w", ws[i], names[i])
         t, y, sigma, scale, unit, n_drop, pl = _prepare(tables[i], d1_m=d1, w=wi,
                                                         where=names[i])
-        sur = _make_surrogate(key, wi, l0, sim_params, bounds, None, cache_dir)
+        sur = _make_surrogate(key, wi, l0, sim_params, bounds, None, cache_dir, progress)
         runs.append(_Run(t=t, y=y, sigma=sigma, scale=scale, unit=unit, d1_m=d1, w=wi,
                          surrogate=sur, n_dropped=n_drop, plateau=pl))
     inputs = {"gamma_eq": g, "d1_m": d1s, "w": list(map(float, ws)), "l0": float(l0),

@@ -193,6 +193,8 @@ class CurveSurrogate:
     runner : callable, optional
         ``runner(model, params, geometry, **run_options) -> SimResult``; default
         :func:`simulator.simulate`. For tests and for sweep engines.
+    progress : bool
+        Show a tqdm bar while a batch of nodes is simulated (:meth:`prefetch`).
 
     Notes
     -----
@@ -203,7 +205,7 @@ class CurveSurrogate:
     def __init__(self, model: str, geometry, *, sim_params: Mapping | None = None,
                  fixed: Mapping | None = None, bounds: Mapping | None = None,
                  spacing: float | None = None, q: float = 0.8, order: int = 4,
-                 cache_dir=None, runner: Callable | None = None):
+                 cache_dir=None, runner: Callable | None = None, progress: bool = False):
         from simulator import Geometry, Params
 
         key = str(model).lower()
@@ -243,6 +245,7 @@ class CurveSurrogate:
         self.order = int(order)
         self.cache_dir = cache_dir
         self._runner = runner
+        self.progress = bool(progress)
         # node index range per dimension (covers the bounds)
         self._krange = {n: (math.floor(math.log(lo) / self.spacing + 1e-9),
                             math.ceil(math.log(hi) / self.spacing - 1e-9))
@@ -266,7 +269,8 @@ class CurveSurrogate:
         """Parameter values of node ``k`` (integer indices, one per shape parameter)."""
         return {n: math.exp(ki * self.spacing) for n, ki in zip(self.names, k, strict=True)}
 
-    def _simulate_many(self, thetas: Sequence[Mapping[str, float]], n_workers: int = 1):
+    def _simulate_many(self, thetas: Sequence[Mapping[str, float]], n_workers: int = 1,
+                       progress: bool = False):
         """SimResults (or exceptions) for several parameter sets; ``(result, cached, secs)``.
 
         With an injected ``runner``: sequential calls. Otherwise through
@@ -293,7 +297,7 @@ class CurveSurrogate:
         df = run_sweep([dict(th) for th in thetas], model=self.model, base_params=base,
                        geometry=self.geometry, outputs=("l1_final",),
                        options=self.run_options, cache_dir=self.cache_dir,
-                       n_workers=max(1, min(int(n_workers), len(thetas))), progress=False,
+                       n_workers=max(1, min(int(n_workers), len(thetas))), progress=progress,
                        keep_results=True)
         for _, row in df.iterrows():
             r = row["result"]
@@ -327,7 +331,8 @@ class CurveSurrogate:
         cheap = self.model == "ds" or (mean is not None and mean < 0.3)
         if len(todo) < 2 or n < 2 or cheap or self._runner is not None:
             return 0
-        outs = self._simulate_many([self.node_theta(k) for k in todo], n_workers=n)
+        outs = self._simulate_many([self.node_theta(k) for k in todo], n_workers=n,
+                                   progress=self.progress)
         ran = 0
         for k, (res, cached, secs) in zip(todo, outs, strict=True):
             if isinstance(res, Exception):
