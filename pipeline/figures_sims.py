@@ -476,8 +476,13 @@ def verdicts_E1(data) -> list[Verdict]:
     along_mu = bool(np.all(np.diff(t, axis=1) > 0))
     along_E = bool(np.all(np.diff(t, axis=0) > 0))
     st = AGREES if along_mu and along_E else (PARTLY if along_mu or along_E else DISAGREES)
-    out = [Verdict(claims[0], "t80 increasing along every row (mu_hat) and column (E_hat) of "
-                   "the grid", f"increasing in mu_hat: {along_mu}; in E_hat: {along_E}", st)]
+    t99 = data.pivot(index="E_hat", columns="mu_hat", values="t99").to_numpy()
+    mu99 = bool(np.all(np.diff(t99, axis=1) > 0))
+    E99 = bool(np.all(np.diff(t99, axis=0) > 0))
+    out = [Verdict(claims[0], "t80 (the figure's measure) increasing along every row (mu_hat) "
+                   "and column (E_hat) of the grid; t99 reported for comparison",
+                   f"t80 increasing in mu_hat: {along_mu}, in E_hat: {along_E}; t99 increasing "
+                   f"in mu_hat: {mu99}, in E_hat: {E99}", st)]
     fits = [linear_fit(piv.columns.to_numpy(), row) for row in t]
     r2 = min(f[2] for f in fits)
     st = AGREES if r2 > 0.99 else (PARTLY if r2 > 0.95 else DISAGREES)
