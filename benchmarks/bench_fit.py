@@ -40,16 +40,21 @@ def time_one_fit(model, theta, T, w, sim_params=None, cache_dir=None, reps=3):
     from pipeline.fit import fit_l1
 
     df = synthetic(model, theta, T, w, noise=0.005, sim_params=sim_params)
-    times, res = [], None
+    times, cpus, res = [], [], None
     for i in range(reps):
         if cache_dir is None:
             sg.clear_memory_cache()
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = fit_l1(df, gamma_eq=GAMMA, d1_m=D1, w=w, model=model, sim_params=sim_params,
                      cache_dir=cache_dir)
         times.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
         if i == 0:
             first = (times[0], res.inputs["surrogate"])
+    wall = ", ".join(f"{x:.2f}" for x in times)
+    cpu = ", ".join(f"{x:.2f}" for x in cpus)
+    print(f"[time] {model}: wall [{wall}] s, CPU of this process [{cpu}] s "
+          f"(the machine is shared: wall > CPU under load)")
     return statistics.median(times), first, res
 
 
@@ -102,7 +107,10 @@ def global_study(seeds):
 
 def main(argv):
     quick = "--quick" in argv
+    import os
+
     print("SYNTHETIC data (simulations + Gaussian noise), known truth.")
+    print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     med, (first, sur), res = time_one_fit("ds", {"E_hat": 0.7}, 0.05, 1.8)
     print(f"[time] one DS fit with conf_interval + profile region: first {first:.2f} s "
           f"({sur['n_simulations_run']} simulations, {sur['simulation_seconds']:.2f} s of "
