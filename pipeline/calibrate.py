@@ -373,14 +373,16 @@ def _rect_score(P: np.ndarray) -> float:
     return best
 
 
-def refine_pin(frame: np.ndarray, centre, radius: float) -> tuple[np.ndarray, float]:
+def refine_pin(frame: np.ndarray, centre, radius: float, *,
+               rounds: int = 2) -> tuple[np.ndarray, float]:
     """Sub-pixel pin centre and radius from the disc's edge.
 
     The disc contrast is normalised (inside level -> 1, surrounding ring -> 0); along 90 rays
     from the current centre the edge is where the normalised level crosses 1/2 (linear
     interpolation between samples 0.25 px apart). A circle is fitted to the edge points by
     least squares, dropping the rays that run along an attached film (edge too far out, more
-    than 3 robust sigmas) — so films ending on the pin do not pull the centre. Two rounds.
+    than 3 robust sigmas) — so films ending on the pin do not pull the centre. ``rounds``
+    re-centrings (default 2).
     """
     h, w = frame.shape[:2]
     c = np.array([float(centre[0]), float(centre[1])])
@@ -388,7 +390,7 @@ def refine_pin(frame: np.ndarray, centre, radius: float) -> tuple[np.ndarray, fl
     img = np.asarray(frame, dtype=np.float32)
     th = np.linspace(0, 2 * np.pi, 90, endpoint=False)
     dirs = np.c_[np.cos(th), np.sin(th)]
-    for _ in range(2):
+    for _ in range(rounds):
         R = int(math.ceil(2.2 * r + 4))
         x0, x1 = max(int(c[0]) - R, 0), min(int(c[0]) + R + 1, w)
         y0, y1 = max(int(c[1]) - R, 0), min(int(c[1]) + R + 1, h)
@@ -438,18 +440,16 @@ def refine_pin(frame: np.ndarray, centre, radius: float) -> tuple[np.ndarray, fl
     return c, float(r)
 
 
-def track_pins(frame: np.ndarray, pins_px, radius_px: float, *, n_iter: int = 2) -> np.ndarray:
+def track_pins(frame: np.ndarray, pins_px, radius_px: float, *, n_iter: int = 2,
+               which=(0, 1, 2, 3)) -> np.ndarray:
     """Follow known pins to their place in ``frame`` (moving sliding pins).
 
-    Each pin is re-centred with :func:`refine_pin` from its previous position (``n_iter``
-    times); a pin that moved by less than about its radius is found.
+    Each pin in ``which`` is re-centred with :func:`refine_pin` from its previous position
+    (``n_iter`` rounds); a pin that moved by less than about its radius is found.
     """
     P = np.array(pins_px, float).reshape(4, 2)
-    for k in range(4):
-        c = P[k]
-        for _ in range(n_iter):
-            c, _ = refine_pin(frame, c, radius_px)
-        P[k] = c
+    for k in which:
+        P[k], _ = refine_pin(frame, P[k], radius_px, rounds=n_iter)
     return P
 
 

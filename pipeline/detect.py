@@ -265,11 +265,13 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     of traced film profiles. Noise: 1.4826 x MAD of the ridge image.
     """
     img = np.asarray(frame)
+    lo_, hi_ = np.percentile(img, [0.1, 99.9])
+    floor = max(0.005 * float(hi_ - lo_), 0.25)  # compressed flat backgrounds have MAD ~ 0
     best = None
     for dark in (True, False):
         r = _hat(img, dark, 15, 0.0)
         med = float(np.median(r))
-        noise = 1.4826 * float(np.median(np.abs(r - med))) + 1e-6
+        noise = max(1.4826 * float(np.median(np.abs(r - med))), floor)
         score = _polarity_score(r, calibration, med, noise)
         if best is None or score > best[0]:
             best = (score, dark, r, med, noise)
@@ -284,7 +286,7 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     if pre_sigma:
         r = _hat(img, dark, 15, pre_sigma)
         med = float(np.median(r))
-        noise = 1.4826 * float(np.median(np.abs(r - med))) + 1e-6
+        noise = max(1.4826 * float(np.median(np.abs(r - med))), floor)
         width, amp = _measure_width(r, calibration, med + 4.0 * noise)
         if not math.isfinite(width):
             width, amp = 2.0, float(np.percentile(r, 99.9))
@@ -292,7 +294,7 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     kernel = 2 * int(math.ceil(0.9 * width + 2.5)) + 1
     r2 = _hat(img, dark, kernel, pre_sigma)
     med2 = float(np.median(r2))
-    noise2 = 1.4826 * float(np.median(np.abs(r2 - med2))) + 1e-6
+    noise2 = max(1.4826 * float(np.median(np.abs(r2 - med2))), floor)
     thr2 = med2 + max(4.0 * noise2, 0.15 * (amp - med2))
     return Appearance(dark_films=dark, width_px=width, kernel=kernel, threshold=thr2,
                       noise=noise2, amplitude=amp, pre_sigma=pre_sigma, base=med2)
@@ -308,7 +310,8 @@ def _polarity_score(r, cal, med, noise):
     if cal is not None and cal.has_pins and math.isfinite(cal.pin_radius_px):
         s = 0.0
         for k in range(4):
-            rad = cal.pin_radius_px + 6.0
+            # beyond the wedges between film and pin (which the wrong hat fills)
+            rad = cal.pin_radius_px + 1.5 * 15 + 2.0
             _, X, Y = _pin_circle(cal, k, rad)
             v = _bilinear(r, X, Y)
             s += (float(v.max()) - med) / noise
@@ -458,7 +461,7 @@ def _fit_piece(ridge, x0, y0, origin, t, pred, a_lo, a_hi, band, app, exclude=()
                        centred)[0]
 
 
-def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False):
+def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0):
     """Fit film pieces from transverse ridge profiles, all pieces at once.
 
     Each spec is ``(origin, t, pred, a_lo, a_hi, exclude)`` with ``exclude`` None or
@@ -481,10 +484,10 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False):
         return out
     specs = [specs[k] for k in live]
     K = len(specs)
-    n_a = int(max(math.floor(sp[4] - sp[3]) + 1 for sp in specs))
+    n_a = int(max(math.floor((sp[4] - sp[3]) / da) + 1 for sp in specs))
     Bo = np.arange(-band, band + 1e-9, 0.5)
     nb = len(Bo)
-    step = np.arange(n_a, dtype=float)
+    step = np.arange(n_a, dtype=float) * da
     A = np.array([sp[3] for sp in specs])[:, None] + step[None, :]
     valid = A <= np.array([sp[4] for sp in specs])[:, None] + 1e-9
     O = np.array([sp[0] for sp in specs], float) - [x0, y0]
@@ -896,14 +899,14 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
                 a_v, _ = f.local(v)
                 a_lo, a_hi = a_lo + a_v, a_hi + a_v
             specs.append((o, t, pred, a_lo, a_hi, (other, app.a_min), not wide))
+        fits = _fit_pieces(r, x0, y0, specs, band, app)
+        central_pred = None
         Lp = float(np.linalg.norm(V[1] - V[0]))
-        batch_central = not wide and Lp > 2 * app.a_min + 4.0
-        if batch_central:  # the central film from the predicted vertices, in the same batch
-            specs.append((V[0].copy(), (V[1] - V[0]) / Lp, (0.0, 0.0, 0.0), app.a_min,
-                          Lp - app.a_min, None, False))
-        got = _fit_pieces(r, x0, y0, specs, band, app)
-        fits = got[:4]
-        central_pred = got[4] if batch_central else None
+        if not wide and Lp > 2 * app.a_min + 4.0:  # central film from the predicted vertices
+            central_pred = _fit_pieces(
+                r, x0, y0, [(V[0].copy(), (V[1] - V[0]) / Lp, (0.0, 0.0, 0.0), app.a_min,
+                             Lp - app.a_min, None, False)], band, app,
+                da=max(1.0, (Lp - 2 * app.a_min) / 60.0))[0]
         if sum(f is not None for f in fits) < 3:
             return Detection(phase="none", flags=("no_films",), branches=tuple(fits) + (None,))
         # topology from the lateral films
@@ -936,9 +939,11 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         central = central_pred if phase == phase_before else None
         if central is None and Lc > 2 * app.a_min + 4.0:
             tc = (V[1] - V[0]) / Lc
-            central = _fit_piece(r, x0, y0, V[0], tc, (0.0, 0.0, 0.0), app.a_min,
-                                 Lc - app.a_min, max(band, 2.5 * app.width_px) if wide else band,
-                                 app)
+            central = _fit_pieces(
+                r, x0, y0, [(V[0].copy(), tc, (0.0, 0.0, 0.0), app.a_min, Lc - app.a_min,
+                             None, False)],
+                max(band, 2.5 * app.width_px) if wide else band, app,
+                da=max(1.0, (Lc - 2 * app.a_min) / 60.0))[0]
         for j in range(2):
             group = [fits[k] for k in range(4) if vidx[k] == j]
             if central is not None:

@@ -206,13 +206,11 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
         for i, img in it:
             flag_pins = False
             if P is not None:
-                # settled at their calibrated place yet?
-                Pc = track_pins(img, cal.pins_px, cal.pin_radius_px, n_iter=1)
-                if np.max(np.linalg.norm(Pc - cal.pins_px, axis=1)) < 0.3:
-                    P = P_prev = None
+                guess = P if P_prev is None else P + (P - P_prev)
+                P_prev, P = P, track_pins(img, guess, cal.pin_radius_px)
+                if np.max(np.linalg.norm(P - cal.pins_px, axis=1)) < 0.3:
+                    P = P_prev = None  # settled at their calibrated place
                 else:
-                    guess = P if P_prev is None else P + (P - P_prev)
-                    P_prev, P = P, track_pins(img, guess, cal.pin_radius_px)
                     flag_pins = True
             det = detect_frame(img, cal, app, prior, before, pins_px=P)
             rows_det.append(det)

@@ -123,3 +123,15 @@ def test_detect_is_pure():
     b = de.detect_frame(img, c, app)
     assert np.array_equal(img, fr[0])
     np.testing.assert_array_equal(a.vertices, b.vertices)
+
+
+def test_polarity_on_flat_dark_background():
+    """Reflected light with a noise-free (compressed-flat) background: bright films found."""
+    truth, fr = sy.render_frames(sy.demo_shapes(), [0.1], fps=100, look="reflected",
+                                 width_px=480, noise=0.0, blur=0.0)
+    c = cal.calibrate_frame(fr[0], 0.04)
+    app = de.estimate_appearance(fr[0], c)
+    assert not app.dark_films
+    assert app.width_px == pytest.approx(sy.LOOKS["reflected"].film_width_px, abs=1.0)
+    d = de.detect_frame(fr[0], c, app)
+    assert d.l1_px == pytest.approx(truth.l1_px.iloc[0], abs=0.2)
