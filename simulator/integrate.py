@@ -34,7 +34,7 @@ RHO_FACTOR = 1.0
 
 
 def rkc_step(f, y: np.ndarray, f0: np.ndarray, dt: float, s: int) -> np.ndarray:
-    """One RKC step of ``s >= 2`` stages (damping 2/13) from ``y`` with ``f0 = f(y)``."""
+    """One RKC step of ``s >= 2`` stages (damping ``EPS_DAMP``) from ``y``, ``f0 = f(y)``."""
     w0 = 1.0 + EPS_DAMP / (s * s)
     t1 = w0 * w0 - 1.0
     t2 = math.sqrt(t1)
