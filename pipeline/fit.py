@@ -1022,7 +1022,24 @@ def _reading(model, vdf, derived, correl, region, names, method) -> list[str]:
 
 
 # ----------------------------------------------------------------------------- public API
-def _make_surrogate(model, w, l0, sim_params, bounds, surrogate, cache_dir, progress=False):
+#: Default relative grid on which w = d2/d1 is snapped before simulating (see :func:`snap_w`).
+W_SNAP = 1e-3
+
+
+def snap_w(w: float, rel: float = W_SNAP) -> float:
+    """``w`` rounded to a relative grid ``exp(k * rel)`` so nearly equal devices share nodes.
+
+    Measured effect of a full step ``rel = 1e-3`` (``docs/fitting.md``): the normalised VF+ST
+    curve changes by 7e-5 of the final length and ln t_q by 1e-3 (DS: 2.6e-4 and 2e-4);
+    rounding to the nearest grid point halves that. ``rel = 0`` returns ``w`` unchanged.
+    """
+    if not rel:
+        return float(w)
+    return float(math.exp(round(math.log(w) / rel) * rel))
+
+
+def _make_surrogate(model, w, l0, sim_params, bounds, surrogate, cache_dir, progress=False,
+                    w_snap=W_SNAP):
     from simulator import Geometry
 
     from .surrogate import CurveSurrogate
@@ -1030,7 +1047,7 @@ def _make_surrogate(model, w, l0, sim_params, bounds, surrogate, cache_dir, prog
     if surrogate is not None:
         return surrogate
     try:
-        geom = Geometry.symmetric(w, l0)
+        geom = Geometry.symmetric(snap_w(w, w_snap), l0)
     except ValueError as exc:
         raise InputError(str(exc), "geometry", "check --d2/--d1 (w = d2/d1) and l0") from None
     try:
@@ -1065,7 +1082,8 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
            sim_params: Mapping | None = None, conf: bool = True,
            bounds: Mapping | None = None, start: Mapping | None = None,
            region_n: int = 9, surrogate=None, cache_dir=None, where: str = "data",
-           progress: bool = False, t0_window_s: float | None = None) -> FitResult:
+           progress: bool = False, t0_window_s: float | None = None,
+           w_snap: float = W_SNAP) -> FitResult:
     r"""Fit the simulated l1(t) to one measured run.
 
     Parameters
@@ -1113,6 +1131,9 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
         DS data (1 % noise, 12 seeds) the 95 % profile intervals of E_hat covered the truth in
         9/12 cases with a window of 5 % of the record, 11/12 with the default
         (``docs/fitting.md``).
+    w_snap : float
+        Relative grid for ``w`` (:func:`snap_w`; 0 = simulate at ``w`` exactly). The ``w``
+        simulated is recorded as ``inputs["w_simulated"]``.
 
     Returns
     -------
@@ -1129,11 +1150,12 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
     d1 = _check_positive("d1", d1_m, "--d1")
     w = _check_positive("w", w, "--d2/--d1")
     t, y, sigma, scale, unit, n_drop, pl = _prepare(table, d1_m=d1, w=w, where=where)
-    sur = _make_surrogate(key, w, l0, sim_params, bounds, surrogate, cache_dir, progress)
+    sur = _make_surrogate(key, w, l0, sim_params, bounds, surrogate, cache_dir, progress,
+                          w_snap)
     run = _Run(t=t, y=y, sigma=sigma, scale=scale, unit=unit, d1_m=d1, w=w, surrogate=sur,
                n_dropped=n_drop, plateau=pl)
     inputs = {"gamma_eq": g, "d1_m": d1, "w": w, "l0": float(l0), "criterion": crit,
-              "t0_window_s": t0_window_s,
+              "t0_window_s": t0_window_s, "w_simulated": sur.geometry.w,
               "model": key, "method": method, "sim_params": dict(sim_params or {}),
               "bounds": dict(sur.bounds), "n_rows_dropped": n_drop,
               "plateau": {"value": pl.value, "stderr": pl.stderr, "is_flat": pl.is_flat,
@@ -1159,7 +1181,8 @@ def fit_global(tables: Sequence, *, ws: Sequence[float], gamma_eq: float,
                criterion: float = 0.99, sim_params: Mapping | None = None, conf: bool = True,
                bounds: Mapping | None = None, start: Mapping | None = None,
                region_n: int = 9, cache_dir=None, where: Sequence[str] | None = None,
-               progress: bool = False, t0_window_s: float | None = None) -> FitResult:
+               progress: bool = False, t0_window_s: float | None = None,
+               w_snap: float = W_SNAP) -> FitResult:
     r"""Fit several runs of one solution (different ``w = d2/d1``) with shared λ, μ̂ and Ê.
 
     Each run keeps its own T1 offset ``t0_s_<i>`` and final length ``l1_final_m_<i>``; the
@@ -1180,10 +1203,12 @@ def fit_global(tables: Sequence, *, ws: Sequence[float], gamma_eq: float,
         wi = _check_positive("w", ws[i], names[i])
         t, y, sigma, scale, unit, n_drop, pl = _prepare(tables[i], d1_m=d1, w=wi,
                                                         where=names[i])
-        sur = _make_surrogate(key, wi, l0, sim_params, bounds, None, cache_dir, progress)
+        sur = _make_surrogate(key, wi, l0, sim_params, bounds, None, cache_dir, progress,
+                              w_snap)
         runs.append(_Run(t=t, y=y, sigma=sigma, scale=scale, unit=unit, d1_m=d1, w=wi,
                          surrogate=sur, n_dropped=n_drop, plateau=pl))
     inputs = {"gamma_eq": g, "d1_m": d1s, "w": list(map(float, ws)), "l0": float(l0),
+              "w_simulated": [r.surrogate.geometry.w for r in runs],
               "criterion": crit, "model": key, "method": "joint (global)",
               "sim_params": dict(sim_params or {}), "bounds": dict(runs[0].surrogate.bounds),
               "runs": names, "versions": _versions()}

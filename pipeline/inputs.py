@@ -36,13 +36,15 @@ import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from .errors import InputError, QualityWarning
 
 LENGTH_COLUMNS = ("l1_m", "l1_px", "l1_norm")
+VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".wmv", ".tif",
+                  ".tiff")
 SIDECAR_KEYS = ("px_per_m", "d1_m", "d2_m", "w", "fps", "t1_frame")
 
 
@@ -250,3 +252,124 @@ def read_l1_csv(path: str | os.PathLike, *, px_per_m: float | None = None,
     meta = read_sidecar(side) if side is not None else {}
     return validate_l1_table(df, where=str(p), px_per_m=px_per_m, min_points=min_points,
                              meta=meta)
+
+
+class LoadedInput(NamedTuple):
+    """What :func:`load_input` returns (a tuple, also readable by name).
+
+    Attributes
+    ----------
+    table : DataFrame
+        Validated l1(t) table (``t_s``, ``l1_m`` or ``l1_norm``, optional ``l1_err_m``).
+    meta : dict
+        Sidecar / calibration (``px_per_m``, ``d1_m``, ``d2_m``, ``w``, ``fps``, ``t1_frame``).
+    overlay : Path or None
+        Extraction overlay PNG (video input only).
+    notes : tuple of str
+        Warnings met while reading (skipped rows, stage-one summary).
+    stage1_csv : Path or None
+        The l1 table written by stage one (video input), else None.
+    """
+
+    table: Any
+    meta: dict
+    overlay: Path | None
+    notes: tuple
+    stage1_csv: Path | None
+
+
+def load_input(path: str | os.PathLike, *, workdir: str | os.PathLike,
+               fps: float | None = None, d1_m: float | None = None,
+               px_per_m: float | None = None, t1_frame: int | None = None,
+               progress: bool = True) -> LoadedInput:
+    """Load one input of ``foamt1 run``: a CSV, or a video / folder of frames (stage one runs).
+
+    Parameters
+    ----------
+    path : path
+        ``.csv`` of l1(t), a video file (:data:`VIDEO_SUFFIXES`) or a folder of frames.
+    workdir : path
+        Where stage one writes its table (``<stem>_l1.csv`` + sidecar) and overlay PNG.
+    fps : float, optional
+        Frame rate, 1/s (video: default the container's; frame folders need it).
+    d1_m : float, optional
+        Fixed-pin spacing, m (default 0.04 for stage one's calibration).
+    px_per_m : float, optional
+        Scale for an ``l1_px`` column.
+    t1_frame : int, optional
+        Manual T1 frame for stage one.
+    progress : bool
+        tqdm bar during extraction.
+
+    Raises
+    ------
+    InputError
+        Unreadable or invalid input (what, where, fix).
+    """
+    import logging
+
+    p = Path(path)
+    if p.suffix.lower() == ".csv":
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QualityWarning)  # kept in notes instead
+            inp = read_l1_csv(p, px_per_m=px_per_m)
+        return LoadedInput(inp.table, inp.meta, None, tuple(inp.notes), None)
+    if p.is_dir() or p.suffix.lower() in VIDEO_SUFFIXES:
+        if not p.exists():
+            raise InputError("input not found", str(p), "check the path")
+        try:
+            from .extract import extract
+        except ImportError:
+            raise InputError("video/frame input needs stage one (pipeline.extract), which is "
+                             "not available in this installation", str(p),
+                             "extract l1(t) to a CSV first, or update foamt1") from None
+        res = extract(str(p), None, fps=fps, d1_m=d1_m if d1_m else 0.04, t1_frame=t1_frame,
+                      progress=progress)
+        stem = p.stem or p.name
+        csv = Path(workdir) / f"{stem}_l1.csv"
+        res.write(csv)
+        overlay = None
+        try:
+            from .overlay import overlay_strip
+
+            overlay = overlay_strip(str(p), res, Path(workdir) / f"{stem}_overlay.png",
+                                    fps=fps)
+        except (ImportError, OSError, ValueError, InputError) as exc:
+            logging.getLogger(__name__).warning("%s: no overlay (%s)", p, exc)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", QualityWarning)
+            inp = read_l1_csv(csv, px_per_m=px_per_m)
+        notes = tuple(inp.notes) + ((f"stage one: {res.message}",) if res.message else ())
+        return LoadedInput(inp.table, inp.meta, overlay, notes, csv)
+    if not p.exists():
+        raise InputError("input not found", str(p), "check the path")
+    raise InputError(f"unknown input type {p.suffix!r}", str(p),
+                     "give a .csv of l1(t), a video file or a folder of frames")
+
+
+def device_geometry(meta: dict, *, d1_m: float | None = None, d2_m: float | None = None,
+                    w: float | None = None, where: str = "input") -> tuple[float, float]:
+    """``(d1 in m, w = d2/d1)`` from options (first) or the calibration sidecar.
+
+    Order: ``w``; else ``d2_m / d1``; else the sidecar's ``w``; else its ``d2_m / d1``.
+    ``d1`` is the option, else the sidecar's ``d1_m``, else 0.04 m.
+
+    Raises
+    ------
+    InputError
+        If nothing gives the width (a CSV without sidecar needs ``--d2`` or ``--w``).
+    """
+    d1 = d1_m if d1_m is not None else meta.get("d1_m", 0.04)
+    if w is not None:
+        ww = w
+    elif d2_m is not None:
+        ww = d2_m / d1
+    elif meta.get("w") is not None:
+        ww = meta["w"]
+    elif meta.get("d2_m") is not None:
+        ww = meta["d2_m"] / d1
+    else:
+        raise InputError("the device width is unknown", where,
+                         "give --d2 (m) or --w (= d2/d1); a CSV without sidecar has no "
+                         "calibration")
+    return float(d1), float(ww)

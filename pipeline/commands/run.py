@@ -16,9 +16,6 @@ from __future__ import annotations
 
 import argparse
 
-VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".wmv", ".tif",
-                  ".tiff")
-
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("inputs", nargs="+", metavar="INPUT",
@@ -80,67 +77,19 @@ def _sim_params(args) -> dict:
 
 
 def _load(path, args, workdir):
-    """-> (table DataFrame, meta dict, overlay png path or None, notes)."""
-    import logging
-    import warnings
-    from pathlib import Path
+    """-> (table DataFrame, meta dict, overlay png path or None, notes); see
+    :func:`pipeline.inputs.load_input`."""
+    from ..inputs import load_input
 
-    from ..errors import InputError, QualityWarning
-    from ..inputs import read_l1_csv
-
-    p = Path(path)
-    if p.suffix.lower() == ".csv":
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", QualityWarning)  # kept in inp.notes instead
-            inp = read_l1_csv(p, px_per_m=args.px_per_m)
-        return inp.table, inp.meta, None, list(inp.notes)
-    if p.is_dir() or p.suffix.lower() in VIDEO_SUFFIXES:
-        try:
-            from ..extract import extract
-        except ImportError:
-            raise InputError("video/frame input needs stage one (pipeline.extract), which is "
-                             "not available in this installation", str(p),
-                             "extract l1(t) to a CSV first, or update foamt1") from None
-        res = extract(str(p), None, fps=args.fps, d1_m=args.d1 if args.d1 else 0.04,
-                      t1_frame=args.t1_frame, progress=True)
-        csv = Path(workdir) / f"{p.stem or p.name}_l1.csv"
-        res.write(csv)
-        overlay = None
-        try:
-            from ..overlay import overlay_strip
-
-            overlay = overlay_strip(str(p), res, Path(workdir) / f"{p.stem or p.name}_ov.png",
-                                    fps=args.fps)
-        except (ImportError, OSError, ValueError, InputError) as exc:
-            logging.getLogger("foamt1.run").warning("%s: no overlay (%s)", p, exc)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", QualityWarning)
-            inp = read_l1_csv(csv, px_per_m=args.px_per_m)
-        notes = list(inp.notes) + ([f"stage one: {res.message}"] if res.message else [])
-        return inp.table, inp.meta, overlay, notes
-    if not p.exists():
-        raise InputError("input not found", str(p), "check the path")
-    raise InputError(f"unknown input type {p.suffix!r}", str(p),
-                     "give a .csv of l1(t), a video file or a folder of frames")
+    got = load_input(path, workdir=workdir, fps=args.fps, d1_m=args.d1,
+                     px_per_m=args.px_per_m, t1_frame=args.t1_frame)
+    return got.table, got.meta, got.overlay, list(got.notes)
 
 
 def _geometry(args, meta, where):
-    from ..errors import InputError
+    from ..inputs import device_geometry
 
-    d1 = args.d1 if args.d1 is not None else meta.get("d1_m", 0.04)
-    if args.w is not None:
-        w = args.w
-    elif args.d2 is not None:
-        w = args.d2 / d1
-    elif meta.get("w") is not None:
-        w = meta["w"]
-    elif meta.get("d2_m") is not None:
-        w = meta["d2_m"] / d1
-    else:
-        raise InputError("the device width is unknown", where,
-                         "give --d2 (m) or --w (= d2/d1); a CSV without sidecar has no "
-                         "calibration")
-    return float(d1), float(w)
+    return device_geometry(meta, d1_m=args.d1, d2_m=args.d2, w=args.w, where=where)
 
 
 def _compare_models(args) -> list[str]:

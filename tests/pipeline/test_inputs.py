@@ -100,3 +100,31 @@ def test_mostly_nan_and_missing_file(tmp_path):
     (tmp_path / "side.json").write_text("{not json")
     with pytest.raises(InputError, match="sidecar"):
         read_l1_csv(bad)
+
+
+def test_load_input_and_device_geometry(tmp_path):
+    from pipeline.inputs import device_geometry, load_input
+
+    t, l1 = _curve()
+    p = _write(tmp_path, pd.DataFrame({"t_s": t, "l1_m": l1}))
+    got = load_input(p, workdir=tmp_path)
+    assert got.stage1_csv is None and got.overlay is None and len(got.table) > 10
+    table, meta, overlay, notes, csv = got  # also a plain tuple
+    assert meta == {}
+    assert device_geometry({}, d2_m=0.07) == (0.04, pytest.approx(1.75))
+    assert device_geometry({"d1_m": 0.05, "w": 1.6}) == (0.05, 1.6)
+    assert device_geometry({"d1_m": 0.05, "w": 1.6}, w=2.0) == (0.05, 2.0)
+    with pytest.raises(InputError, match="width is unknown"):
+        device_geometry({}, where="x.csv")
+    with pytest.raises(InputError, match="unknown input type"):
+        load_input(_write(tmp_path, pd.DataFrame({"a": [1]}), "x.txt"), workdir=tmp_path)
+
+
+def test_snap_w():
+    from pipeline.fit import snap_w
+
+    w = 1.7318
+    s = snap_w(w)
+    assert abs(np.log(s / w)) <= 0.5e-3 + 1e-15
+    assert snap_w(1.7320) == s  # nearly equal devices share a grid point
+    assert snap_w(w, 0) == w
