@@ -132,7 +132,8 @@ def main(argv):
         T_2sigma_coverage=("T_cover", "mean"),
         E_2sigma_coverage=("E_cover_stderr", "mean"),
         E_region95_coverage=("E_cover_region", "mean"))
-    with pd.option_context("display.width", 140, "display.precision", 3):
+    with pd.option_context("display.width", 200, "display.max_columns", None,
+                           "display.precision", 3):
         print(f"\n[joint vs paper] DS, E_hat = 0.7, T = 0.05 s, w = 1.8, 250 fps, "
               f"{len(seeds)} seeds per noise level")
         print(summ)
