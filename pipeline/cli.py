@@ -24,7 +24,12 @@ COMMANDS = {
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="foamt1", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="foamt1",
+        description="Soap-film T1 experiments to rheology: video or CSV -> l1(t) -> VF+ST fit "
+        "of the plate drag lambda, surface viscosity mu and Gibbs elasticity E.",
+        epilog="Run `foamt1 COMMAND --help` for the options of a command.",
+    )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (modname, help_) in COMMANDS.items():
