@@ -51,6 +51,9 @@ CASES = ("SDS", "BLG")
 QUANTITIES = ("lambda", "mu_hat", "E_hat", "mu", "E")
 LABELS = {"lambda": "λ", "mu_hat": "μ̂", "E_hat": "Ê", "mu": "μ = μ̂λ", "E": "E = Êγ"}
 TARGET = 0.05
+#: Start of every fit in the study: the paper's reference case, not the truth (one start point
+#: instead of the default 3x3 grid, to keep the study affordable).
+START = {"mu_hat": 1.0, "E_hat": 1.0}
 
 
 def truth_of(case: str) -> dict:
@@ -62,21 +65,72 @@ def truth_of(case: str) -> dict:
 
 
 # ----------------------------------------------------------------------------- linear theory
-def model_y(sur, tau, p: np.ndarray) -> np.ndarray:
-    """y at dimensionless times ``tau`` (units of the true T_lambda) for log-parameters
-    ``p = (ln T, ln mu_hat, ln E_hat, t0, ln A)`` (T and t0 in units of the true T_lambda)."""
-    T, mu, E, t0, A = math.exp(p[0]), math.exp(p[1]), math.exp(p[2]), p[3], math.exp(p[4])
-    return A * sur.l1_norm((tau - t0) / T, {"mu_hat": mu, "E_hat": E})
+class Curve:
+    """A simulated normalised curve ``y(tau) = l1/l1_final`` (tau in units of T_lambda), with
+    its time derivative; ``y = 1`` after the end of the run (equilibrium reached)."""
+
+    def __init__(self, t, l1, l1_final: float):
+        from scipy.interpolate import PchipInterpolator
+
+        t = np.asarray(t, float)
+        y = np.asarray(l1, float) / float(l1_final)
+        keep = np.concatenate([[True], np.diff(t) > 0])
+        self.t_end = float(t[keep][-1])
+        self._f = PchipInterpolator(t[keep], y[keep], extrapolate=False)
+        self._d = self._f.derivative()
+        self.y0 = float(y[0])
+
+    def y(self, tau):
+        tau = np.asarray(tau, float)
+        v = self._f(np.clip(tau, 0.0, self.t_end))
+        return np.where(tau >= self.t_end, 1.0, np.where(tau < 0, self.y0, v))
+
+    def dy(self, tau):
+        tau = np.asarray(tau, float)
+        v = self._d(np.clip(tau, 0.0, self.t_end))
+        return np.where((tau >= self.t_end) | (tau < 0), 0.0, v)
 
 
-def jacobian(sur, tau, p0: np.ndarray, h: float = 1e-3) -> np.ndarray:
-    """Central-difference Jacobian (n, 5) of :func:`model_y`."""
-    J = np.empty((tau.size, p0.size))
-    for j in range(p0.size):
-        dp = np.zeros_like(p0)
-        dp[j] = h
-        J[:, j] = (model_y(sur, tau, p0 + dp) - model_y(sur, tau, p0 - dp)) / (2 * h)
-    return J
+#: Relative step of the central differences in ln(mu_hat) and ln(E_hat).
+H_LOG = 0.05
+
+
+def direct_curves(cases, ws, cache, n_workers: int = 2) -> dict:
+    """Direct VF+ST runs at each truth and its +-H_LOG steps, at each w (one sweep, parallel).
+
+    Returns ``{(case, w): {"c", "mu+", "mu-", "E+", "E-"} -> Curve}``.
+    """
+    from pipeline.sweep import run_sweep
+
+    points, keys = [], []
+    for case in cases:
+        tr = truth_of(case)
+        for w in ws:
+            for lab, dm, de in (("c", 0, 0), ("mu+", 1, 0), ("mu-", -1, 0), ("E+", 0, 1),
+                                ("E-", 0, -1)):
+                points.append({"mu_hat": tr["mu_hat"] * math.exp(dm * H_LOG),
+                               "E_hat": tr["E_hat"] * math.exp(de * H_LOG), "w": float(w)})
+                keys.append((case, w, lab))
+    df = run_sweep(points, model="vfst", outputs=("l1_final",), options={"t_max": 500.0},
+                   cache_dir=cache, n_workers=n_workers, progress=True, keep_results=True)
+    out: dict = {}
+    for (case, w, lab), (_, row) in zip(keys, df.iterrows(), strict=True):
+        r = row["result"]
+        if r is None or not r.reached_equilibrium:
+            raise RuntimeError(f"direct run {case} w={w} {lab} failed: {row.get('error')}")
+        out.setdefault((case, w), {})[lab] = Curve(r.t, r.l1, r.l1_final)
+    return out
+
+
+def jacobian(cv: dict, tau: np.ndarray) -> np.ndarray:
+    """Jacobian (n, 5) of y with respect to (ln T, ln mu_hat, ln E_hat, t0/T, ln A) at the
+    truth (T = 1, t0 = 0, A = 1): analytic in T, t0, A; central differences in the shapes."""
+    c = cv["c"]
+    d = c.dy(tau)
+    return np.column_stack([-tau * d,
+                            (cv["mu+"].y(tau) - cv["mu-"].y(tau)) / (2 * H_LOG),
+                            (cv["E+"].y(tau) - cv["E-"].y(tau)) / (2 * H_LOG),
+                            -d, c.y(tau)])
 
 
 def rel_errors(cov: np.ndarray, iT: int = 0, imu: int = 1, iE: int = 2) -> dict:
@@ -96,25 +150,22 @@ def sample_times(per_T: float, window_T: float, t_first: float = 0.5) -> np.ndar
     return np.arange(t_first * dt, window_T + 1e-12, dt)
 
 
-def linear(sur, theta: dict, sigma: float, per_T: float, window_T: float) -> dict:
+def linear(cv: dict, sigma: float, per_T: float, window_T: float) -> dict:
     tau = sample_times(per_T, window_T)
-    p0 = np.array([0.0, math.log(theta["mu_hat"]), math.log(theta["E_hat"]), 0.0, 0.0])
-    J = jacobian(sur, tau, p0)
+    J = jacobian(cv, tau)
     cov = sigma ** 2 * np.linalg.inv(J.T @ J)
     out = rel_errors(cov)
-    out.update(n=int(tau.size), sigma=sigma, per_T=per_T, window_T=window_T)
+    out.update(n=int(tau.size), sigma=sigma, per_T=per_T, window_T=window_T, cov=cov)
     return out
 
 
-def global_linear(surs: list, theta: dict, sigma: float, per_T: float, window_T: float,
-                  ) -> dict:
+def global_linear(cvs: list, sigma: float, per_T: float, window_T: float) -> dict:
     """Shared (ln T, ln mu_hat, ln E_hat), per-run (t0, ln A); same d1 for all runs."""
     tau = sample_times(per_T, window_T)
-    k = len(surs)
-    p0 = np.array([0.0, math.log(theta["mu_hat"]), math.log(theta["E_hat"]), 0.0, 0.0])
+    k = len(cvs)
     blocks = []
-    for i, s in enumerate(surs):
-        Ji = jacobian(s, tau, p0)
+    for i, cv in enumerate(cvs):
+        Ji = jacobian(cv, tau)
         full = np.zeros((tau.size, 3 + 2 * k))
         full[:, :3] = Ji[:, :3]
         full[:, 3 + 2 * i] = Ji[:, 3]
@@ -163,7 +214,7 @@ def monte_carlo(case: str, sur, n_mc: int, sigma: float, per_T: float, window_T:
         for method in ("joint", "paper"):
             r = fit_l1(tab, gamma_eq=tr["gamma_eq"], d1_m=tr["d1"], w=sur.geometry.w,
                        l0=sur.geometry.l0, model="vfst", method=method, criterion=crit,
-                       conf=False, surrogate=sur, cache_dir=cache_dir)
+                       conf=False, surrogate=sur, cache_dir=cache_dir, start=START)
             if not r.success:
                 fails[method] += 1
                 continue
@@ -362,7 +413,8 @@ def build_page(res: dict) -> str:
     L += ["## Monte Carlo check, and joint vs paper method", "",
           "Noisy SYNTHETIC curves from a direct simulation at the truth (the fits read the "
           "interpolated surrogate, so surrogate error is included), T1 between two frames at a "
-          "random sub-frame offset, fitted by `pipeline.fit.fit_l1` with both methods.", "",
+          "random sub-frame offset, fitted by `pipeline.fit.fit_l1` with both methods, each fit "
+          "started at (μ̂, Ê) = (1, 1), the paper's reference case.", "",
           "| truth | method | fits (failed) | quantity | bias | RMS error | scatter | median "
           "reported se | linear prediction | coverage of ±2 se |",
           "|---|---|---|---|---|---|---|---|---|---|"]
@@ -380,7 +432,8 @@ def build_page(res: dict) -> str:
                          f"{_fmt_pct(s['rms_rel_error'])} | {_fmt_pct(s['std_rel'])} | "
                          f"{_fmt_pct(s['median_reported_rel_se'])} | {_fmt_pct(lin[q])} | "
                          f"{100 * s['coverage_2se']:.0f} % |")
-    L += ["", "![Monte Carlo](mc.png)", "", "## Conclusions", ""]
+    L += ["", "![Monte Carlo](mc.png)" if res["mc"] else "(Monte Carlo fits not run yet.)", "",
+          "## Conclusions", ""]
     L += [f"- {s}" for s in res["conclusions"]] + [""]
     return "\n".join(L)
 
@@ -414,186 +467,161 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--global-ws", default="1.2,1.7320508,2.5")
     ap.add_argument("--cache-dir", default=str(ROOT / ".foamt1-cache"))
     ap.add_argument("--seed", type=int, default=12345)
+    ap.add_argument("--mc-cases", default="SDS,BLG",
+                    help="truths for the Monte Carlo fits (comma list; default SDS,BLG)")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     n_mc = args.n_mc if args.n_mc is not None else (4 if args.quick else 12)
     cache = None if str(args.cache_dir).lower() == "none" else args.cache_dir
     base = {"sigma": args.sigma, "per_T": args.per_T, "window_T": args.window}
-    sur = CurveSurrogate("vfst", Geometry.symmetric(args.w), cache_dir=cache)
     ws = [float(x) for x in args.global_ws.split(",")]
-    surs_g = [sur if abs(w - args.w) < 1e-6 else CurveSurrogate("vfst", Geometry.symmetric(w),
-                                                                  cache_dir=cache) for w in ws]
-    # prefetch the stencils around each truth (parallel simulations where it pays off)
-    for case in CASES:
-        tr = truth_of(case)
-        lo = [tr["mu_hat"] / 1.3, tr["E_hat"] / 1.3]
-        hi = [tr["mu_hat"] * 1.3, tr["E_hat"] * 1.3]
-        for s in surs_g:
-            s.prefetch(s.nodes_between(lo, hi))
+    if not any(abs(w - args.w) < 1e-6 for w in ws):
+        ws.append(args.w)
+    ws = [args.w if abs(w - args.w) < 1e-6 else w for w in ws]
+    mc_cases = [c.strip().upper() for c in args.mc_cases.split(",") if c.strip()]
+    # direct runs for the linear analysis (truth and +-5 % steps in mu_hat and E_hat, every w)
+    curves = direct_curves(CASES, ws, cache)
+    cv0 = {case: curves[(case, args.w)] for case in CASES}
 
     noise = np.geomspace(3e-4, 3e-2, 9 if not args.quick else 5)
     rates = [1, 2, 3, 5, 10, 30, 100, 300] if not args.quick else [2, 10, 30, 100]
     windows = [1, 1.5, 2, 3, 5, 10, 20, 40] if not args.quick else [2, 5, 10, 20]
     scans, lin_base, needs = {}, {}, {}
-    with tqdm(total=len(CASES) * (len(noise) + len(rates) + len(windows)), desc="scans") as pb:
-        for case in CASES:
-            tr = truth_of(case)
-            th = {"mu_hat": tr["mu_hat"], "E_hat": tr["E_hat"]}
-            sc = {"noise": [], "rate": [], "window": []}
-            for s in noise:
-                r = linear(sur, th, float(s), base["per_T"], base["window_T"])
-                sc["noise"].append({**r, "x": float(s)})
-                pb.update(1)
-            for n in rates:
-                r = linear(sur, th, base["sigma"], float(n), base["window_T"])
-                sc["rate"].append({**r, "x": float(n)})
-                pb.update(1)
-            for wdw in windows:
-                r = linear(sur, th, base["sigma"], base["per_T"], float(wdw))
-                sc["window"].append({**r, "x": float(wdw)})
-                pb.update(1)
-            scans[case] = sc
-            lin_base[case] = linear(sur, th, base["sigma"], base["per_T"], base["window_T"])
-            rows = []
-            for per_T in (10, 30, 100, 300):
-                for wdw in (3, 10, 30):
-                    r = linear(sur, th, 1.0, float(per_T), float(wdw))
-                    rows.append({"per_T": per_T, "window_T": wdw, "n": r["n"],
-                                 **{f"sigma_{q}": TARGET / r[q] for q in QUANTITIES}})
-            needs[case] = rows
-
-    # global fit (linear) and one real fit
-    glob, gfit = {}, {}
     for case in CASES:
-        tr = truth_of(case)
-        th = {"mu_hat": tr["mu_hat"], "E_hat": tr["E_hat"]}
-        single = linear(sur, th, base["sigma"], base["per_T"], base["window_T"])
-        single3 = linear(sur, th, base["sigma"], 3 * base["per_T"], base["window_T"])
-        tau = sample_times(base["per_T"], base["window_T"])
-        p0 = np.array([0.0, math.log(th["mu_hat"]), math.log(th["E_hat"]), 0.0, 0.0])
-        covs = {}
-        for k, rate in (("single", base["per_T"]), ("single3", 3 * base["per_T"])):
-            tt = sample_times(rate, base["window_T"])
-            J = jacobian(sur, tt, p0)
-            covs[k] = base["sigma"] ** 2 * np.linalg.inv(J.T @ J)
-        g = global_linear(surs_g, th, base["sigma"], base["per_T"], base["window_T"])
-        single["area"] = ellipse_area(covs["single"])
-        single3["area"] = ellipse_area(covs["single3"])
+        cv = cv0[case]
+        sc = {"noise": [], "rate": [], "window": []}
+        for x in noise:
+            sc["noise"].append({**linear(cv, float(x), base["per_T"], base["window_T"]),
+                                "x": float(x)})
+        for n in rates:
+            sc["rate"].append({**linear(cv, base["sigma"], float(n), base["window_T"]),
+                               "x": float(n)})
+        for wdw in windows:
+            sc["window"].append({**linear(cv, base["sigma"], base["per_T"], float(wdw)),
+                                 "x": float(wdw)})
+        scans[case] = sc
+        lin_base[case] = linear(cv, base["sigma"], base["per_T"], base["window_T"])
+        rows = []
+        for per_T in (10, 30, 100, 300):
+            for wdw in (3, 10, 30):
+                r = linear(cv, 1.0, float(per_T), float(wdw))
+                rows.append({"per_T": per_T, "window_T": wdw, "n": r["n"],
+                             **{f"sigma_{q}": TARGET / r[q] for q in QUANTITIES}})
+        needs[case] = rows
+
+    # global fit over several w (linear): shared lambda, mu_hat, E_hat; per-run t0 and A
+    glob = {}
+    for case in CASES:
+        single = linear(cv0[case], base["sigma"], base["per_T"], base["window_T"])
+        single3 = linear(cv0[case], base["sigma"], 3 * base["per_T"], base["window_T"])
+        g = global_linear([curves[(case, w)] for w in ws], base["sigma"], base["per_T"],
+                          base["window_T"])
+        single["area"] = ellipse_area(single["cov"])
+        single3["area"] = ellipse_area(single3["cov"])
         g["area"] = ellipse_area(g["cov3"])
-        glob[case] = {"single": single, "single3": single3,
+        glob[case] = {"single": {k: v for k, v in single.items() if k != "cov"},
+                      "single3": {k: v for k, v in single3.items() if k != "cov"},
                       "global": {k: v for k, v in g.items() if k != "cov3"}, "ws": ws,
-                      "sigma": base["sigma"], "single_cov": covs["single"].tolist(),
-                      "single3_cov": covs["single3"].tolist(),
-                      "global_cov": g["cov3"].tolist(), "n_per_run": int(tau.size)}
-    pb = tqdm(total=len(CASES) * (2 * n_mc + 1), desc="fits (Monte Carlo + global)")
-    from pipeline.fit import fit_global
-    from simulator import units
-
-    rng = np.random.default_rng(args.seed)
+                      "sigma": base["sigma"], "single_cov": single["cov"].tolist(),
+                      "single3_cov": single3["cov"].tolist(), "global_cov": g["cov3"].tolist()}
     for case in CASES:
+        for k in ("cov",):
+            lin_base[case].pop(k, None)
+            for sc in scans[case].values():
+                for r in sc:
+                    r.pop(k, None)
+
+    def write_page(mc: dict, lin_mc: dict, sur_runs: int) -> None:
+        reading, conclusions = [], []
+        for case in CASES:
+            b = lin_base[case]
+            need = {r["per_T"]: r for r in needs[case] if r["window_T"] == 10}
+            reading.append(
+                f"{case}-like, baseline: λ {_fmt_pct(b['lambda'])}, μ̂ {_fmt_pct(b['mu_hat'])}, "
+                f"Ê {_fmt_pct(b['E_hat'])}, μ {_fmt_pct(b['mu'])}; corr(λ, μ̂) = "
+                f"{b['corr_lambda_mu_hat']:+.3f}: λ and μ̂ trade off (T_λ absorbs part of the "
+                f"slowing that μ̂ causes), so μ = μ̂λ is better determined than either.")
+            r30 = need.get(30)
+            if r30:
+                reading.append(
+                    f"{case}-like, 30 frames per T_λ over 10 T_λ: 5 % on μ̂ needs σ ≤ "
+                    f"{r30['sigma_mu_hat']:.2g}, on Ê σ ≤ {r30['sigma_E_hat']:.2g}, on λ σ ≤ "
+                    f"{r30['sigma_lambda']:.2g} (fractions of the final length).")
+            wrow = scans[case]["window"]
+            short = [r for r in wrow if r["x"] <= 2]
+            if short:
+                reading.append(
+                    f"{case}-like: a window of {short[-1]['x']:g} T_λ gives μ̂ "
+                    f"{_fmt_pct(short[-1]['mu_hat'])}, Ê {_fmt_pct(short[-1]['E_hat'])} against "
+                    f"{_fmt_pct(wrow[-1]['mu_hat'])}, {_fmt_pct(wrow[-1]['E_hat'])} at "
+                    f"{wrow[-1]['x']:g} T_λ: "
+                    + ("the late approach to the plateau carries much of the information on "
+                       "(μ̂, Ê)." if short[-1]["mu_hat"] > 2 * wrow[-1]["mu_hat"] else
+                       "most of the information on (μ̂, Ê) is in the early rise."))
+            g = glob[case]
+            conclusions.append(
+                f"{case}-like: the global fit over w = {', '.join(f'{w:.3g}' for w in ws)} narrows "
+                f"the 68 % (μ̂, Ê) region from area {g['single']['area']:.3g} (one run) to "
+                f"{g['global']['area']:.3g}; one run with 3x the samples gives "
+                f"{g['single3']['area']:.3g}. Ratio global / same-data single: "
+                f"{g['global']['area'] / g['single3']['area']:.2f}.")
+            m = mc.get(case, {})
+            if "joint" in m and "paper" in m:
+                qs = ("lambda", "mu_hat", "E_hat")
+                score = {meth: sum(m[meth][q]["rms_rel_error"] for q in qs)
+                         for meth in ("joint", "paper")}
+                better = "joint" if score["joint"] <= score["paper"] else "paper"
+                rms = {meth: ", ".join(_fmt_pct(m[meth][q]["rms_rel_error"]) for q in qs)
+                       for meth in ("joint", "paper")}
+                conclusions.append(
+                    f"{case}-like Monte Carlo ({n_mc} fits each): RMS relative errors "
+                    f"(λ, μ̂, Ê) joint {rms['joint']}; paper {rms['paper']} -> the {better} "
+                    f"method recovers the truth better here.")
+        res = {"synthetic": True, "w": args.w, "baseline": base, "linear_baseline": lin_base,
+               "needs": needs, "scans": scans, "global": glob, "global_fit": gfit, "mc": mc,
+               "linear_mc": lin_mc, "reading": reading, "conclusions": conclusions,
+               "machine": f"{platform.machine()} {os.cpu_count()} cores, python "
+                          f"{platform.python_version()}",
+               "surrogate_runs": int(sur_runs),
+               "wall_s": time.perf_counter() - t_start}
+        images = {"noise.png": scan_figure(scans, "noise", "noise σ (fraction of final length)"),
+                  "framerate.png": scan_figure(scans, "rate", "frames per T_λ"),
+                  "window.png": scan_figure(scans, "window", "window after the T1 (T_λ)"),
+                  "global.png": ellipse_figure(glob)}
+        if mc:
+            images["mc.png"] = mc_figure(mc)
+        res["wall_s"] = time.perf_counter() - t_start
+        md = build_page(res)
+        page = build_html(md, images)
+        with atomic_dir(Path(args.outdir)) as tmp:
+            (tmp / "index.md").write_text(md, encoding="utf-8")
+            (tmp / "index.html").write_text(page, encoding="utf-8")
+            for name, data in images.items():
+                (tmp / name).write_bytes(data)
+            (tmp / "results.json").write_text(json.dumps(_clean(res), indent=1), encoding="utf-8")
+        for s in reading + conclusions:
+            print(s)
+        print(f"wall time {res['wall_s']:.1f} s; {res['surrogate_runs']} simulations run; "
+              f"page: {args.outdir}/index.html")
+
+    gfit: dict = {}
+    write_page({}, {}, 0)  # the linear results first: a page exists even if the fits stop
+    # Monte Carlo fits (surrogate at w) from direct-simulation data
+    sur = CurveSurrogate("vfst", Geometry.symmetric(args.w), cache_dir=cache)
+    for case in mc_cases:
         tr = truth_of(case)
-        th = {"mu_hat": tr["mu_hat"], "E_hat": tr["E_hat"]}
-        T = units.t_lambda(tr["lam"], tr["d1"], tr["gamma_eq"])
-        try:
-            tabs = []
-            for s in surs_g:
-                t_sim, y_sim, lf = s.direct(th)
-                tabs.append(noisy_table((t_sim, y_sim), {"T_lambda_s": T}, base["sigma"],
-                                        base["per_T"], base["window_T"], rng, lf * tr["d1"],
-                                        float(rng.uniform(0, 1))))
-            r = fit_global(tabs, ws=ws, gamma_eq=tr["gamma_eq"], d1_m=tr["d1"], model="vfst",
-                           criterion=units.PAPER_TABLE_I[case]["criterion"], conf=False,
-                           cache_dir=cache)
-            if r.success:
-                gfit[case] = {"lambda": float(r.derived.loc["lambda", "value"]),
-                              "lambda_se": float(r.derived.loc["lambda", "stderr"]),
-                              "mu_hat": float(r.values.loc["mu_hat", "value"]),
-                              "mu_hat_se": float(r.values.loc["mu_hat", "stderr"]),
-                              "E_hat": float(r.values.loc["E_hat", "value"]),
-                              "E_hat_se": float(r.values.loc["E_hat", "stderr"]),
-                              "truth_lambda": tr["lam"], "truth_mu_hat": th["mu_hat"],
-                              "truth_E_hat": th["E_hat"]}
-            else:
-                gfit[case] = {"error": r.message}
-        except Exception as exc:  # the study reports a failed fit, it does not stop
-            gfit[case] = {"error": f"{type(exc).__name__}: {exc}"}
-        pb.update(1)
+        v = [tr["mu_hat"], tr["E_hat"]]
+        sur.prefetch(sur.nodes_between(v, v) + sur.nodes_between([1.0, 1.0], [1.0, 1.0]))
     mc, lin_mc = {}, {}
-    for i, case in enumerate(CASES):
-        tr = truth_of(case)
-        th = {"mu_hat": tr["mu_hat"], "E_hat": tr["E_hat"]}
+    pb = tqdm(total=len(mc_cases) * 2 * n_mc, desc="Monte Carlo fits")
+    for i, case in enumerate(mc_cases):
         mc[case] = monte_carlo(case, sur, n_mc, base["sigma"], base["per_T"], base["window_T"],
                                cache, args.seed + i, pb)
-        lin_mc[case] = linear(sur, th, base["sigma"], base["per_T"], base["window_T"])
+        lin_mc[case] = {k: v for k, v in linear(cv0[case], base["sigma"], base["per_T"],
+                                                base["window_T"]).items() if k != "cov"}
     pb.close()
 
-    reading, conclusions = [], []
-    for case in CASES:
-        b = lin_base[case]
-        need = {r["per_T"]: r for r in needs[case] if r["window_T"] == 10}
-        reading.append(
-            f"{case}-like, baseline: λ {_fmt_pct(b['lambda'])}, μ̂ {_fmt_pct(b['mu_hat'])}, "
-            f"Ê {_fmt_pct(b['E_hat'])}, μ {_fmt_pct(b['mu'])}; corr(λ, μ̂) = "
-            f"{b['corr_lambda_mu_hat']:+.3f}: λ and μ̂ trade off (T_λ absorbs part of the "
-            f"slowing that μ̂ causes), so μ = μ̂λ is better determined than either.")
-        r30 = need.get(30)
-        if r30:
-            reading.append(
-                f"{case}-like, 30 frames per T_λ over 10 T_λ: 5 % on μ̂ needs σ ≤ "
-                f"{r30['sigma_mu_hat']:.2g}, on Ê σ ≤ {r30['sigma_E_hat']:.2g}, on λ σ ≤ "
-                f"{r30['sigma_lambda']:.2g} (fractions of the final length).")
-        wrow = scans[case]["window"]
-        short = [r for r in wrow if r["x"] <= 2]
-        if short:
-            reading.append(
-                f"{case}-like: a window of {short[-1]['x']:g} T_λ gives μ̂ "
-                f"{_fmt_pct(short[-1]['mu_hat'])}, Ê {_fmt_pct(short[-1]['E_hat'])} against "
-                f"{_fmt_pct(wrow[-1]['mu_hat'])}, {_fmt_pct(wrow[-1]['E_hat'])} at "
-                f"{wrow[-1]['x']:g} T_λ: the late, slow approach to the plateau carries much of "
-                f"the information on (μ̂, Ê).")
-        g = glob[case]
-        conclusions.append(
-            f"{case}-like: the global fit over w = {', '.join(f'{w:.3g}' for w in ws)} narrows "
-            f"the 68 % (μ̂, Ê) region from area {g['single']['area']:.3g} (one run) to "
-            f"{g['global']['area']:.3g}; one run with 3x the samples gives "
-            f"{g['single3']['area']:.3g}. Ratio global / same-data single: "
-            f"{g['global']['area'] / g['single3']['area']:.2f}.")
-        m = mc[case]
-        if "joint" in m and "paper" in m:
-            qs = ("lambda", "mu_hat", "E_hat")
-            score = {meth: sum(m[meth][q]["rms_rel_error"] for q in qs)
-                     for meth in ("joint", "paper")}
-            better = "joint" if score["joint"] <= score["paper"] else "paper"
-            rms = {meth: ", ".join(_fmt_pct(m[meth][q]["rms_rel_error"]) for q in qs)
-                   for meth in ("joint", "paper")}
-            conclusions.append(
-                f"{case}-like Monte Carlo ({n_mc} fits each): RMS relative errors "
-                f"(λ, μ̂, Ê) joint {rms['joint']}; paper {rms['paper']} -> the {better} "
-                f"method recovers the truth better here.")
-    res = {"synthetic": True, "w": args.w, "baseline": base, "linear_baseline": lin_base,
-           "needs": needs, "scans": scans, "global": glob, "global_fit": gfit, "mc": mc,
-           "linear_mc": lin_mc, "reading": reading, "conclusions": conclusions,
-           "machine": f"{platform.machine()} {os.cpu_count()} cores, python "
-                      f"{platform.python_version()}",
-           "surrogate_runs": int(sum(s.n_runs for s in surs_g)),
-           "wall_s": time.perf_counter() - t_start}
-    images = {"noise.png": scan_figure(scans, "noise", "noise σ (fraction of final length)"),
-              "framerate.png": scan_figure(scans, "rate", "frames per T_λ"),
-              "window.png": scan_figure(scans, "window", "window after the T1 (T_λ)"),
-              "global.png": ellipse_figure(glob), "mc.png": mc_figure(mc)}
-    res["wall_s"] = time.perf_counter() - t_start
-    md = build_page(res)
-    page = build_html(md, images)
-    with atomic_dir(Path(args.outdir)) as tmp:
-        (tmp / "index.md").write_text(md, encoding="utf-8")
-        (tmp / "index.html").write_text(page, encoding="utf-8")
-        for name, data in images.items():
-            (tmp / name).write_bytes(data)
-        (tmp / "results.json").write_text(json.dumps(_clean(res), indent=1), encoding="utf-8")
-    for s in reading + conclusions:
-        print(s)
-    print(f"wall time {res['wall_s']:.1f} s; {res['surrogate_runs']} simulations run; "
-          f"page: {args.outdir}/index.html")
+    write_page(mc, lin_mc, sur.n_runs)
     return 0
 
 
