@@ -992,6 +992,24 @@ def _reading(model, vdf, derived, correl, region, names, method) -> list[str]:
         else:
             notes.append(head + "POORLY determined by these data; do not quote it to more "
                          "than its order of magnitude")
+    if derived is not None:
+        parts = []
+        for n in ("lambda", "mu", "E", "mu_star_DS"):
+            if n in derived.index:
+                v, e, u = derived.loc[n, ["value", "stderr", "unit"]]
+                rel = e / abs(v) if (np.isfinite(e) and v) else math.nan
+                parts.append(f"{n} = {v:.4g} +/- {e:.2g} {u} ({_determination(rel)}, "
+                             f"{'unknown' if not np.isfinite(rel) else f'{100 * rel:.2g} %'})")
+        if parts:
+            notes.append("In SI: " + "; ".join(parts) + ".")
+        if ("mu" in derived.index and "mu_hat" in vdf.index
+                and np.isfinite(derived.loc["mu", "stderr"])):
+            r_mu = derived.loc["mu", "stderr"] / abs(derived.loc["mu", "value"])
+            r_hat = vdf.loc["mu_hat", "rel_stderr"]
+            if np.isfinite(r_hat) and r_mu < 0.5 * r_hat:
+                notes.append(f"mu = mu_hat*lambda ({100 * r_mu:.2g} %) is better determined "
+                             f"than mu_hat ({100 * r_hat:.2g} %) or lambda: T_lambda and mu_hat "
+                             f"are anti-correlated, the data fix the surface-drag time scale.")
     if len(names) == 2 and correl is not None and all(n in correl.index for n in names):
         c = correl.loc[names[0], names[1]]
         if np.isfinite(c) and abs(c) > 0.9:
