@@ -390,6 +390,12 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
     img = np.asarray(frame, dtype=np.float32)
     th = np.linspace(0, 2 * np.pi, 90, endpoint=False)
     dirs = np.c_[np.cos(th), np.sin(th)]
+    from .detect import _bilinear
+
+    # sample offsets for the inside level (disc of radius r/2) and the ring (1.6r+2 .. 2r+3)
+    gi = np.linspace(-0.5, 0.5, 7)
+    disc = np.array([(x, y) for x in gi for y in gi if x * x + y * y <= 0.25])
+    ring_th = np.linspace(0, 2 * np.pi, 72, endpoint=False)
     for _ in range(rounds):
         R = int(math.ceil(2.2 * r + 4))
         x0, x1 = max(int(c[0]) - R, 0), min(int(c[0]) + R + 1, w)
@@ -397,20 +403,20 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
         if x1 - x0 < 5 or y1 - y0 < 5:
             break
         roi = img[y0:y1, x0:x1]
-        yy, xx = np.mgrid[y0:y1, x0:x1]
-        d = np.hypot(xx - c[0], yy - c[1])
-        inside = d < 0.5 * r
-        ring = (d > 1.5 * r + 2) & (d < 2.1 * r + 3)
-        if inside.sum() < 3 or ring.sum() < 8:
+        pin_s = _bilinear(roi, c[0] - x0 + r * disc[:, 0], c[1] - y0 + r * disc[:, 1])
+        rr_ = np.r_[1.6 * r + 2, 1.8 * r + 2.5, 2.0 * r + 3]
+        RX = c[0] - x0 + rr_[:, None] * np.cos(ring_th)[None, :]
+        RY = c[1] - y0 + rr_[:, None] * np.sin(ring_th)[None, :]
+        okr_ = (RX >= 0) & (RX <= roi.shape[1] - 1) & (RY >= 0) & (RY <= roi.shape[0] - 1)
+        if okr_.sum() < 8:
             break
-        lv, bv = float(np.median(roi[inside])), float(np.median(roi[ring]))
+        ring_s = _bilinear(roi, RX[okr_], RY[okr_])
+        lv, bv = float(np.median(pin_s)), float(np.median(ring_s))
         if abs(lv - bv) < 1e-6:
             break
         rad = np.arange(0.3 * r, 1.8 * r + 2, 0.25)
         X = c[0] + dirs[:, 0:1] * rad[None, :] - x0
         Y = c[1] + dirs[:, 1:2] * rad[None, :] - y0
-        from .detect import _bilinear
-
         v = (_bilinear(roi, X, Y) - bv) / (lv - bv)
         below = v < 0.5
         first = np.argmax(below, axis=1)

@@ -65,23 +65,6 @@ class ExtractionResult:
         return write_l1_csv(self.table, path, self.meta)
 
 
-def _reference_pins(frames, cal0, n_ref: int = 5):
-    """Average pin positions over up to ``n_ref`` frames at the end of the video (pins at their
-    final place); returns (pins, frames used)."""
-    from .calibrate import track_pins
-
-    n = len(frames)
-    idx = sorted({max(n - 1 - 2 * k, 0) for k in range(n_ref)})
-    got = []
-    for i in idx:
-        try:
-            img = frames[i]
-        except (InputError, IndexError):
-            continue
-        got.append((i, track_pins(img, cal0.pins_px, cal0.pin_radius_px)))
-    return got
-
-
 def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float = 0.04,
             t1_frame: int | None = None, progress: bool = False, fixed_side: str = "left",
             device_frame: str = "auto", start: int = 0, stop: int | None = None,
@@ -178,16 +161,17 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
             base = cal_last or cal_first
             if base is None:
                 raise InputError(err.what, where=f"{src} {err.where}", fix=err.fix)
-            ref = _reference_pins(frames[start:last_i + 1], base) if last_i > start else []
-            P = np.mean([p for _, p in ref], axis=0) if ref else base.pins_px
+            # one frame's sub-pixel pins are good to a few hundredths of a pixel
+            ref = [(last_i - start, base.pins_px)] if base is cal_last else []
+            P = base.pins_px
             if cal_first is not None:
                 pins0 = cal_first.pins_px
                 moving = bool(np.max(np.linalg.norm(P - pins0, axis=1)) > 0.5)
-            used = [start + i for i, _ in ref] or ["one"]
+            used = [start + i for i, _ in ref] or [start]
             calibration = calibration_from_pins(
                 P, d1_m, mode=device_frame, image_shape=first.shape[:2],
                 pin_radius_px=base.pin_radius_px,
-                source=f"pins detected in {src}, mean of frames {used}")
+                source=f"pins detected in {src}, frame {used[0]}")
         cal = calibration
         ref_img = last_img if last_img is not None else first
         app = estimate_appearance(ref_img, cal)
@@ -207,7 +191,7 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
             flag_pins = False
             if P is not None:
                 guess = P if P_prev is None else P + (P - P_prev)
-                P_prev, P = P, track_pins(img, guess, cal.pin_radius_px)
+                P_prev, P = P, track_pins(img, guess, cal.pin_radius_px, n_iter=1)
                 if np.max(np.linalg.norm(P - cal.pins_px, axis=1)) < 0.3:
                     P = P_prev = None  # settled at their calibrated place
                 else:
