@@ -62,3 +62,56 @@ def test_missing_geometry_is_a_clean_error(tmp_path, capsys):
                "-o", str(tmp_path / "out2")])
     assert rc == 2
     assert "gamma_eq" in capsys.readouterr().err
+
+
+def test_video_input_goes_through_stage_one(tmp_path, monkeypatch):
+    # stage one replaced by a stand-in that writes a real stage-one table (l1table format) with
+    # calibration in its sidecar: checks the hand-over (sidecar geometry, overlay, notes)
+    import pipeline.extract
+    import pipeline.overlay
+    from pipeline.l1table import L1_COLUMNS, write_l1_csv
+
+    src = pd.read_csv(_csv(tmp_path / "truth.csv", w=1.6))
+    n = len(src)
+    table = pd.DataFrame({c: np.nan for c in L1_COLUMNS}, index=range(n))
+    table["frame"] = np.arange(n)
+    table["t_s"] = src["t_s"]
+    table["l1_m"] = src["l1_m"]
+    table["l1_px"] = src["l1_m"] * 5000.0
+    table["ok"] = src["l1_m"].notna()
+    table["flags"] = np.where(table["ok"], "", "pre_t1")
+    meta = {"px_per_m": 5000.0, "d1_m": 0.04, "d2_m": 0.064, "w": 1.6, "fps": 200.0,
+            "t1_frame": 8, "t1_time_s": 0.0, "source": "fake.avi", "n_frames": n,
+            "foamt1_version": "test"}
+
+    class Fake:
+        message = "stand-in stage one"
+
+        def write(self, path):
+            return write_l1_csv(table, path, meta)
+
+    calls = {}
+
+    def fake_extract(path, calibration=None, **kw):
+        calls["extract"] = (path, kw)
+        return Fake()
+
+    def fake_overlay(frames, result, path, **kw):
+        from pathlib import Path
+
+        Path(path).write_bytes(b"\x89PNG\r\n\x1a\n" + b"0" * 16)
+        return Path(path)
+
+    monkeypatch.setattr(pipeline.extract, "extract", fake_extract)
+    monkeypatch.setattr(pipeline.overlay, "overlay_strip", fake_overlay)
+    video = tmp_path / "run1.avi"
+    video.write_bytes(b"not really a video")
+    rc = main(["run", str(video), "--gamma-eq", "0.038", "--model", "ds", "--no-conf",
+               "--fps", "200", "--cache-dir", "none", "-o", str(tmp_path / "out")])
+    assert rc == 0
+    assert calls["extract"][1]["fps"] == 200.0
+    js = json.loads((tmp_path / "out" / "params.json").read_text())
+    assert js["inputs"]["w"] == pytest.approx(1.6)  # from the stage-one sidecar
+    assert any("stand-in stage one" in n for n in js["notes"])
+    assert (tmp_path / "out" / "overlay.png").is_file()
+    assert "overlay.png" in (tmp_path / "out" / "report.md").read_text()
