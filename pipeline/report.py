@@ -39,8 +39,10 @@ def _plt():
     return plt
 
 
-def fit_figure(result) -> bytes:
-    """Data and fitted curve (normalised l1 against t in s) with residuals below; PNG bytes."""
+def fit_figure(result, comparisons: Sequence = ()) -> bytes:
+    """Data and fitted curve (normalised l1 against t in s) with residuals below; PNG bytes.
+
+    Successful single-run ``comparisons`` (other models) are drawn dashed."""
     plt = _plt()
     fig, (ax, axr) = plt.subplots(2, 1, figsize=(7, 6), sharex=True,
                                   gridspec_kw={"height_ratios": [3, 1]})
@@ -53,6 +55,10 @@ def fit_figure(result) -> bytes:
         ax.plot(d["t_s"], d["l1_norm"], ".", ms=3, alpha=0.6, label=f"data{lab}")
         ax.plot(c["t_s"], c["l1_norm"], "-", lw=1.5, label=f"{result.model} fit{lab}")
         axr.plot(d["t_s"], d["residual"], ".", ms=2)
+    for c in comparisons:
+        if c.success and len(c.curve) and "run" not in c.curve.columns:
+            ax.plot(c.curve["t_s"], c.curve["l1_norm"], "--", lw=1.2,
+                    label=f"{c.model} fit (AIC {c.aic:.4g})")
     ax.axhline(1.0, color="0.6", lw=0.8, ls=":")
     ax.set_ylabel("l1 / fitted final length")
     ax.set_title(f"{result.model} fit, method {result.method}"
@@ -263,7 +269,7 @@ def write_report(result, outdir: str | os.PathLike, *, overlay_png: str | os.Pat
     images: dict[str, bytes] = {}
     figures: dict[str, str] = {}
     if result.success and len(result.data):
-        images["fit.png"] = fit_figure(result)
+        images["fit.png"] = fit_figure(result, comparisons)
         figures["fit"] = "fit.png"
         reg = region_figure(result)
         if reg is not None:
