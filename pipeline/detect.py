@@ -774,7 +774,9 @@ def _init_prior(frame, cal, app, ex):
 
 def _window(app, cal, k, v, t, shape):
     a_lo = app.a_min
-    a_hi = a_lo + max(40.0, 15.0 * app.width_px)
+    # longer pieces on noisy footage (more rows to average; the F-test adds the cubic term)
+    a_hi = a_lo + (max(60.0, 22.0 * app.width_px) if app.pre_sigma > 0
+                   else max(40.0, 15.0 * app.width_px))
     if cal is not None and cal.has_pins:
         L = float(np.linalg.norm(cal.pins_px[k] - v))
         rp = cal.pin_radius_px if math.isfinite(cal.pin_radius_px) else 0.0
