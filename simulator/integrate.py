@@ -31,6 +31,22 @@ AFTER_REMESH = 0.5
 #: Multiplier of the spectral-radius bound (measured 1.1-1.8x the true radius, vfst, h = 0.02);
 #: rejections with a large error raise ``safety`` if this is too optimistic.
 RHO_FACTOR = 1.0
+SAFETY_DECAY = 0.98
+#: Switch to the implicit tail integrator (scipy's variable-order BDF with a sparse
+#: finite-difference Jacobian) after an accepted RKC step that needed at least this many
+#: stages, i.e. once the step is limited by stiffness rather than by accuracy; back to RKC at
+#: the next topology change or if a BDF step fails. None: RKC only (the reference path).
+BDF_STAGES: int | None = 200
+#: BDF tolerances relative to ``Params.rtol``: tighter than RKC's, because BDF leaves a
+#: residual in the stiff components of the order of its tolerance, which the equilibrium test
+#: (max speed < eq_tol) sees multiplied by the spectral radius.
+BDF_RTOL = 0.01
+BDF_ATOL = 0.01
+#: Give up BDF (until the next topology change) when, after a few steps, it costs more
+#: right-hand-side evaluations per unit time than this multiple of the last RKC step.
+BDF_COST = 1.0
+SAFETY_BUMP = 1.5
+INF_BUMP = 2.0
 
 
 def rkc_step(f, y: np.ndarray, f0: np.ndarray, dt: float, s: int) -> np.ndarray:
@@ -49,6 +65,7 @@ def rkc_step(f, y: np.ndarray, f0: np.ndarray, dt: float, s: int) -> np.ndarray:
     zjm1, zjm2 = w0, 1.0
     dzjm1, dzjm2 = 1.0, 0.0
     d2zjm1 = d2zjm2 = 0.0
+    buf = np.empty_like(y)
     for _ in range(2, s + 1):
         zj = 2.0 * w0 * zjm1 - zjm2
         dzj = 2.0 * w0 * dzjm1 - dzjm2 + 2.0 * zjm1
@@ -58,8 +75,17 @@ def rkc_step(f, y: np.ndarray, f0: np.ndarray, dt: float, s: int) -> np.ndarray:
         mu = 2.0 * w0 * bj / bjm1
         nu = -bj / bjm2
         mus = mu * w1 / w0
-        dj = mu * djm1 + nu * djm2 + (dt * mus) * (f(y + djm1) - ajm1 * f0)
-        djm2, djm1 = djm1, dj
+        # d_j = mu d_{j-1} + nu d_{j-2} + dt mus (f(y + d_{j-1}) - a_{j-1} f0), in place
+        np.add(y, djm1, out=buf)
+        fj = f(buf)
+        np.multiply(f0, ajm1, out=buf)
+        np.subtract(fj, buf, out=buf)
+        buf *= dt * mus
+        djm2 *= nu
+        djm2 += buf
+        np.multiply(djm1, mu, out=buf)
+        djm2 += buf
+        djm2, djm1 = djm1, djm2
         zjm2, zjm1 = zjm1, zj
         dzjm2, dzjm1 = dzjm1, dzj
         d2zjm2, d2zjm1 = d2zjm1, d2zj
@@ -99,8 +125,26 @@ class RunLog:
     n_rejected: int = 0
     rejections: list = field(default_factory=list)
     n_rhs: int = 0
+    n_bdf_steps: int = 0
     reached_equilibrium: bool = False
     message: str = ""
+
+
+def _start_bdf(dyn: Dynamics, y: np.ndarray, t: float, t_bound: float, dt: float,
+               rtol: float, counter: list):
+    """scipy BDF solver from ``(t, y)`` to ``t_bound`` on the current topology (same error
+    norm as the RKC steps: ``rtol * (scale + |y|)``); ``counter[0]`` counts RHS calls."""
+    from scipy.integrate import BDF
+
+    def fun(_t, yy):
+        counter[0] += 1
+        return dyn.rhs(yy)
+
+    with np.errstate(all="ignore"):
+        return BDF(fun, t, np.array(y), t_bound, rtol=rtol * BDF_RTOL,
+                   atol=rtol * BDF_ATOL * dyn.scale,
+                   jac_sparsity=dyn.jacobian_sparsity(),
+                   first_step=max(min(float(dt), t_bound - t), 1e-12))
 
 
 def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: float,
@@ -169,6 +213,9 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
     n_total0 = float(np.sum(y[dyn.coord:]))
     since = 0
     rho_base, rho_step = None, 0
+    bdf, want_bdf, counter = None, False, [0]
+    bdf_t0 = rkc_rate = 0.0
+    bdf_rhs0 = bdf_step0 = 0
     while True:
         # ---- equilibrium / stop checks
         if t_end is None:
@@ -182,56 +229,90 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
             log.message = "reached t_end" if t_end is not None else (
                 f"stopped at t_max = {t_max:g} before equilibrium")
             break
-        if rho_base is None or log.n_steps - rho_step >= 10:
-            rho_base, rho_step = dyn.spectral_radius_bound(y), log.n_steps
-        rho = safety * RHO_FACTOR * rho_base + 1e-12
-        if dt is None:
-            nrm = np.sqrt(np.mean((f0 / (rtol * dyn.scale)) ** 2)) + 1e-300
-            dt = min(0.1 / nrm, 1.0, stop)
-            dt = max(dt, 1e-12)
         target = min(stop, snaps[0]) if snaps else stop
-        dt_step = min(dt, target - t)
-        last = dt_step >= target - t
-        s = stages_for(dt_step, rho)
-        if s > MAX_STAGES:
-            s = MAX_STAGES
-            dt_step = 0.999 * stability_limit(s) / rho
-            last = False
-        with np.errstate(all="ignore"):  # a blown-up trial step is rejected below
-            y1 = rkc_step(dyn.rhs, y, f0, dt_step, s)
-            log.n_rhs += s
-            if not np.all(np.isfinite(y1)):
-                err = np.inf
-            else:
-                f1 = dyn.rhs(y1)
-                log.n_rhs += 1
-                est = 0.8 * (y - y1) + 0.4 * dt_step * (f0 + f1)
-                tol = rtol * (dyn.scale + np.maximum(np.abs(y), np.abs(y1)))
-                err = float(np.sqrt(np.mean((est / tol) ** 2)))
-                if not np.isfinite(err):
+        if bdf is None and want_bdf and target > t:
+            c0 = counter[0]
+            bdf_t0, bdf_rhs0, bdf_step0 = t, log.n_rhs, log.n_steps
+            bdf = _start_bdf(dyn, y, t, target, dt, rtol, counter)
+            log.n_rhs += counter[0] - c0
+        if bdf is not None:
+            n_before = counter[0]
+            with np.errstate(all="ignore"):  # a failed trial is handled below
+                bdf.step()
+            log.n_rhs += counter[0] - n_before
+            if bdf.status == "failed" or not np.all(np.isfinite(bdf.y)):
+                # back to RKC from the last accepted state
+                log.n_rejected += 1
+                log.rejections.append((t, bdf.step_size, 0, np.inf, log.n_steps - since))
+                dt = 0.5 * float(bdf.step_size or dt)
+                bdf, want_bdf = None, False
+                continue
+            last = bdf.status == "finished"
+            dt_step = bdf.t - t
+            t = target if last else float(bdf.t)
+            y = np.array(bdf.y)
+            f0 = dyn.rhs(y)
+            log.n_rhs += 1
+            log.n_steps += 1
+            log.n_bdf_steps += 1
+            dt = max(float(bdf.step_size or dt_step), dt_step)
+            if last:  # the next interval (after a snapshot) needs a new solver
+                bdf = None
+            elif (log.n_steps - bdf_step0 >= 8
+                  and log.n_rhs - bdf_rhs0 > BDF_COST * rkc_rate * (t - bdf_t0)):
+                bdf, want_bdf = None, False
+        else:
+            if rho_base is None or log.n_steps - rho_step >= 10:
+                rho_base, rho_step = dyn.spectral_radius_bound(y), log.n_steps
+            rho = safety * RHO_FACTOR * rho_base + 1e-12
+            if dt is None:
+                nrm = np.sqrt(np.mean((f0 / (rtol * dyn.scale)) ** 2)) + 1e-300
+                dt = min(0.1 / nrm, 1.0, stop)
+                dt = max(dt, 1e-12)
+            dt_step = min(dt, target - t)
+            last = dt_step >= target - t
+            s = stages_for(dt_step, rho)
+            if s > MAX_STAGES:
+                s = MAX_STAGES
+                dt_step = 0.999 * stability_limit(s) / rho
+                last = False
+            with np.errstate(all="ignore"):  # a blown-up trial step is rejected below
+                y1 = rkc_step(dyn.rhs, y, f0, dt_step, s)
+                log.n_rhs += s
+                if not np.all(np.isfinite(y1)):
                     err = np.inf
-        if not err <= 1.0:
-            log.n_rejected += 1
-            log.rejections.append((t, dt_step, s, err, log.n_steps - since))
-            if not np.isfinite(err):
-                safety *= 2.0
-                dt = 0.25 * dt_step
-            else:
-                dt = dt_step * max(0.1, 0.8 * err ** (-1.0 / 3.0))
-                if err > 50.0:  # far beyond a truncation error: the stages were too few
-                    safety = min(safety * 1.5, 64.0)
-            if dt < 1e-14 * max(1.0, t):
-                raise SimulationError("time step underflow", t=t, quantity="dt", value=dt)
-            continue
-        # ---- accept
-        t = target if last else t + dt_step
-        y, f0 = y1, f1
-        log.n_steps += 1
-        safety = max(1.0, safety * 0.98)
+                else:
+                    f1 = dyn.rhs(y1)
+                    log.n_rhs += 1
+                    est = 0.8 * (y - y1) + 0.4 * dt_step * (f0 + f1)
+                    tol = rtol * (dyn.scale + np.maximum(np.abs(y), np.abs(y1)))
+                    err = float(np.sqrt(np.mean((est / tol) ** 2)))
+                    if not np.isfinite(err):
+                        err = np.inf
+            if not err <= 1.0:
+                log.n_rejected += 1
+                log.rejections.append((t, dt_step, s, err, log.n_steps - since))
+                if not np.isfinite(err):
+                    safety *= INF_BUMP
+                    dt = 0.25 * dt_step
+                else:
+                    dt = dt_step * max(0.1, 0.8 * err ** (-1.0 / 3.0))
+                    if err > 50.0:  # far beyond a truncation error: the stages were too few
+                        safety = min(safety * SAFETY_BUMP, 64.0)
+                if dt < 1e-14 * max(1.0, t):
+                    raise SimulationError("time step underflow", t=t, quantity="dt", value=dt)
+                continue
+            # ---- accept
+            t = target if last else t + dt_step
+            y, f0 = y1, f1
+            log.n_steps += 1
+            safety = max(1.0, safety * SAFETY_DECAY)
+            fac = min(10.0, max(0.2, 0.8 * err ** (-1.0 / 3.0))) if err > 0 else 10.0
+            if not last or dt_step >= dt:
+                dt = dt_step * fac
+            if BDF_STAGES is not None and s >= BDF_STAGES:
+                want_bdf, rkc_rate = True, (s + 1) / dt_step
         check_state(t, y, dyn)
-        fac = min(10.0, max(0.2, 0.8 * err ** (-1.0 / 3.0))) if err > 0 else 10.0
-        if not last or dt_step >= dt:
-            dt = dt_step * fac
         sp = float(np.max(np.abs(f0[:dyn.coord]))) if dyn.coord else 0.0
         if not sp < 1e8:
             raise SimulationError("runaway speed", t=t, quantity="max |dy/dt|", value=sp)
@@ -260,6 +341,7 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
                 log.events["merge"].extend([t] * nm)
                 changed = True
             if changed:
+                bdf, want_bdf = None, False
                 rho_base = None
                 since = log.n_steps
                 dt *= AFTER_REMESH

@@ -273,7 +273,7 @@ class Dynamics:
         return bool(np.any(l[self._t1_segs] < t1_length))
 
     def _setup_fast(self):
-        """Index arrays of the vectorised vf/vfst right-hand side (x and y kept apart)."""
+        """Index arrays of the vectorised right-hand sides (positions as complex numbers)."""
         tp = self.topo
         pins = np.nonzero(self.net.kind == 0)[0]
         local = np.full(tp.n_points, -1)
@@ -282,7 +282,19 @@ class Dynamics:
         local[pins] = self.nv + self.nip + np.arange(len(pins))
         self._pinz = self.net.X[pins, 0] + 1j * self.net.X[pins, 1]
         self._sa, self._sb = local[tp.seg_a], local[tp.seg_b]
-        self._out = np.empty(self.n)
+        # one gather for both neighbours of the interior points: [prev..., next...]
+        self._ipn = np.concatenate([tp.ip_prev, tp.ip_next])
+        # one gather for the vertex segments and the next ones along their films
+        self._vv = np.stack([tp.v_seg, tp.v_seg2])  # (2, nv, 3)
+        self._vflat = tp.v_seg.ravel()
+        self._vsign = tp.v_sign.astype(np.complex128)
+        # transfer as a (3, 3) matrix acting on the three vertex tensions of each vertex
+        if self.cyclic:  # dN_i = Dm (g_i - g_{i+1})
+            Q = self.Dm * (np.eye(3) - np.roll(np.eye(3), 1, axis=0))
+        else:  # dN_i = (Dm/2) (3 g_i - sum_k g_k)
+            Q = 0.5 * self.Dm * (3.0 * np.eye(3) - np.ones((3, 3)))
+        self._Q = Q
+        self._inv_mu = 1.0 / self.mu
         if self.model == "st":
             # node array = [vertices, pins]; interior points between their film's end nodes
             node = np.full(tp.n_points, -1)
@@ -294,47 +306,65 @@ class Dynamics:
 
     def _rhs_fast(self, y: np.ndarray) -> np.ndarray:
         # Positions as complex numbers x + iy (a zero-copy view of the interleaved state).
-        tp = self.topo
-        c = self.coord
+        # Written for few numpy calls (the arrays are small, each call costs ~1 us of
+        # overhead); the plain (n, 2) path is :meth:`rhs_reference`.
+        c, nv, nip = self.coord, self.nv, self.nip
         z = np.concatenate([y[:c].view(np.complex128), self._pinz])
         d = z[self._sb] - z[self._sa]
         l = np.abs(d)
         u = d / l
         N = y[c:]
-        g = None if self.E == 0.0 else 1.0 - self.E * np.log(N / l)
-        out = self._out
+        out = np.empty(self.n)
         oz = out[:c].view(np.complex128)
-        nv = self.nv
+        transfer = self.E != 0.0 and self.Dm != 0.0 and nv
+        if self.E == 0.0:
+            g, gu = None, u
+        else:
+            g = np.log(N / l)
+            g *= -self.E
+            g += 1.0  # g = 1 - E ln(N/l)
+            gu = g * u
         if nv:
-            vs = tp.v_seg
-            e = u[vs] * tp.v_sign
-            lv = l[vs]
-            F = (e if g is None else g[vs] * e).sum(axis=1)
-            if self.drag == "normal":
-                # sum_i (l_i/2)(I - e_i e_i^T) v = F  <=>  (W v - S conj(v))/2 = F
-                w = 0.5 * lv
-                W = w.sum(axis=1)
-                S = (w * e * e).sum(axis=1)
-                oz[:nv] = 2.0 * (W * F + S * F.conj()) / (W * W - (S * S.conj()).real)
+            vs = self.topo.v_seg
+            if transfer:
+                L = l[self._vv]
+                lv = L[0]
             else:
-                oz[:nv] = F * ((1.0 if self.drag == "sum" else 2.0) / lv.sum(axis=1))
-        if self.nip:
-            ip, inx = tp.ip_prev, tp.ip_next
-            up, un = u[ip], u[inx]
+                lv = l[vs]
+            add = np.add.reduce
+            F = add(gu[vs] * self._vsign, axis=1)
+            if self.drag == "normal":
+                # sum_i (l_i/2)(I - e_i e_i^T) v = F  <=>  (W v - S conj(v))/2 = F with
+                # W = sum l_i, S = sum l_i e_i^2 = sum d_i u_i (e_i = +-u_i):
+                # v = 4 (W F + S conj F) / (W^2 - |S|^2)
+                W = add(lv, axis=1)
+                S = add(d[vs] * u[vs], axis=1)
+                Sa = np.abs(S)
+                oz[:nv] = 4.0 * (W * F + S * F.conj()) / (W * W - Sa * Sa)
+            else:
+                oz[:nv] = F * ((1.0 if self.drag == "sum" else 2.0) / add(lv, axis=1))
+        if nip:
+            U = u[self._ipn]
+            up, un = U[:nip], U[nip:]
             t = up + un
             t /= np.abs(t)
-            h = 0.5 * (l[ip] + l[inx])
-            F = un - up if g is None else g[inx] * un - g[ip] * up
-            q = F * t.conj()  # (F.t) + i (F.n), n = i t
+            G = gu[self._ipn]
+            q = (G[nip:] - G[:nip]) * t.conj()  # (F.t) + i (F.n), n = i t
+            Lh = l[self._ipn]
+            hinv = 2.0 / (Lh[:nip] + Lh[nip:])
             if self.model == "vfst":
-                oz[nv:] = t * (q.real / self.mu + 1j * q.imag) / h
+                q.real *= self._inv_mu
             else:
-                oz[nv:] = t * (1j * q.imag / h)
-        if g is None or self.Dm == 0.0:
-            out[c:] = 0.0
+                q.real = 0.0
+            q *= hinv
+            np.multiply(t, q, out=oz[nv:])
+        if transfer:
+            G = g[self._vv]
+            gv = G[0] - (G[1] - G[0]) * (L[0] / (L[0] + L[1])) if EXTRAPOLATE else G[0]
+            out[c:] = np.bincount(self._vflat, (gv @ self._Q).ravel(), minlength=self.nseg)
         else:
-            out[c:] = self.transfer(g, l)
-        return out.copy()
+            out[c:] = 0.0
+        return out
 
     def _rhs_fast_st(self, y: np.ndarray) -> np.ndarray:
         tp = self.topo
@@ -350,7 +380,7 @@ class Dynamics:
         u = d / l
         N = y[c:]
         g = 1.0 - self.E * np.log(N / l) if self.E != 0.0 else np.ones_like(l)
-        out = self._out
+        out = np.empty(self.n)
         if nv:
             vs = tp.v_seg
             e = u[vs] * tp.v_sign
@@ -382,7 +412,7 @@ class Dynamics:
             rigid = (1 - f) * Vn[self._ipA] + f * Vn[self._ipB]
             out[nv2:c] = (vt - (rigid * t.conj()).real) / L
         out[c:] = self.transfer(g, l) if (self.Dm != 0.0 and self.E != 0.0) else 0.0
-        return out.copy()
+        return out
 
     def rhs(self, y: np.ndarray) -> np.ndarray:
         """dy/dt."""
@@ -417,6 +447,74 @@ class Dynamics:
                 sp = max(sp, float(np.sqrt(np.max(W[0::2] ** 2 + W[1::2] ** 2))))
         dN = ydot[self.coord:]
         return sp, float(np.max(np.abs(dN))) if len(dN) else 0.0
+
+    def jacobian_sparsity(self):
+        """A superset of the non-zero pattern of d(rhs)/dy, as a scipy sparse (n, n) matrix.
+
+        Derived from the topology (which segments each output and each segment depend on), for
+        the finite-difference Jacobian of the implicit tail integrator."""
+        from scipy.sparse import coo_matrix
+
+        tp = self.topo
+        nv, nip, c = self.nv, self.nip, self.coord
+        st = self.model == "st"
+        row_of = {int(p): r for r, p in enumerate(tp.vp)}
+        ip_row = {int(p): r for r, p in enumerate(tp.ip)}
+
+        def point_cols(p: int, film: int) -> list:
+            if p in row_of:
+                r = row_of[p]
+                return [2 * r, 2 * r + 1]
+            if p in ip_row:
+                r = ip_row[p]
+                if st:  # position = fraction + the film's end vertices
+                    f = self.net.films[film]
+                    cols = [2 * nv + r]
+                    for q in (int(f[0]), int(f[-1])):
+                        if q in row_of:
+                            cols += [2 * row_of[q], 2 * row_of[q] + 1]
+                    return cols
+                return [2 * nv + 2 * r, 2 * nv + 2 * r + 1]
+            return []  # a pin
+
+        seg_cols = []
+        for k in range(self.nseg):
+            fi = int(tp.seg_film[k])
+            seg_cols.append(set(point_cols(int(tp.seg_a[k]), fi))
+                            | set(point_cols(int(tp.seg_b[k]), fi)) | {c + k})
+        rows: dict[int, set] = {}
+        vdeps = set()
+        for r in range(nv):
+            dep = set().union(*(seg_cols[int(k)] for k in tp.v_seg[r]))
+            if st:
+                dep |= set(range(2 * nv))
+            for comp in (2 * r, 2 * r + 1):
+                rows[comp] = dep
+            vdeps |= dep
+        if st and nv:  # the straight-film drag matrix couples all vertices
+            for comp in range(2 * nv):
+                rows[comp] = vdeps | set(range(2 * nv))
+            vdeps = rows[0] if nv else set()
+        for r in range(nip):
+            dep = seg_cols[int(tp.ip_prev[r])] | seg_cols[int(tp.ip_next[r])]
+            if st:
+                rows[2 * nv + r] = dep | vdeps
+            else:
+                rows[2 * nv + 2 * r] = rows[2 * nv + 2 * r + 1] = dep
+        for r in range(nv):
+            segs = list(tp.v_seg[r]) + list(tp.v_seg2[r])
+            dep = set().union(*(seg_cols[int(k)] for k in segs))
+            for k in tp.v_seg[r]:
+                rows[c + int(k)] = rows.get(c + int(k), set()) | dep
+        ri, ci = [], []
+        for i, dep in rows.items():
+            ri.extend([i] * len(dep))
+            ci.extend(dep)
+        ri.extend(range(self.n))  # the diagonal, always
+        ci.extend(range(self.n))
+        m = coo_matrix((np.ones(len(ri)), (ri, ci)), shape=(self.n, self.n)).tocsr()
+        m.data[:] = 1.0
+        return m
 
     def spectral_radius_bound(self, y: np.ndarray) -> float:
         """An upper estimate (Gershgorin-type) of the spectral radius of d(rhs)/dy."""
