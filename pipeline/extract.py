@@ -190,12 +190,22 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
         for i, img in it:
             flag_pins = False
             if P is not None:
-                guess = P if P_prev is None else P + (P - P_prev)
-                P_prev, P = P, track_pins(img, guess, cal.pin_radius_px, n_iter=1)
-                if np.max(np.linalg.norm(P - cal.pins_px, axis=1)) < 0.3:
-                    P = P_prev = None  # settled at their calibrated place
+                # settled at the calibrated place? (sliding pins re-centred from there)
+                Pc = track_pins(img, cal.pins_px, cal.pin_radius_px, n_iter=1, which=(2, 3))
+                if np.max(np.linalg.norm(Pc - cal.pins_px, axis=1)) < 0.3:
+                    P = P_prev = None
                 else:
+                    guess = P if P_prev is None else P + (P - P_prev)
+                    P_prev, P = P, track_pins(img, guess, cal.pin_radius_px, n_iter=1)
                     flag_pins = True
+                    if np.max(np.linalg.norm(P - guess, axis=1)) > cal.pin_radius_px:
+                        # lost (fast rod, small pins): find them again
+                        try:
+                            P = calibrate_frame(img, cal.d1_m, mode="similarity",
+                                                fixed_side=fixed_side).pins_px
+                        except InputError:
+                            P = cal.pins_px.copy()
+                        P_prev = None
             det = detect_frame(img, cal, app, prior, before, pins_px=P)
             rows_det.append(det)
             idxs.append(i)

@@ -121,3 +121,20 @@ def test_video_starting_long_after_t1_asks_for_t1_frame():
         extract(fr, fps=FPS)
     res = extract(fr, fps=FPS, t1_frame=0)
     assert res.table.ok.all()
+
+
+def test_small_pins_fast_rod_are_refound():
+    """Sliding pins moving more than their radius per frame before the T1 (small pins, fast
+    rod): they are found again, the post-T1 frames are all measured."""
+    from dataclasses import replace
+
+    look = replace(sy.LOOKS["backlit"], pin_radius_d1=0.025)
+    t = (np.arange(12) + 0.5) / 300.0
+    truth, fr = sy.render_frames(sy.demo_shapes(tau_s=0.05), t, fps=300.0, width_px=480,
+                                 pre_t1_s=5 / 300.0, look=look)
+    res = extract(fr, fps=300.0)
+    post = truth.phase.to_numpy() == "post_t1"
+    assert res.table.ok.to_numpy()[post].all()
+    assert "pins_moved" in res.table["flags"].iloc[1]
+    e = res.table.l1_px.to_numpy()[post] - truth.l1_px.to_numpy()[post]
+    assert np.max(np.abs(e)) < 0.5
