@@ -35,6 +35,8 @@ Discretisation (each film a polyline of segments j with molecules N_j, length l_
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import SimulationError
@@ -45,6 +47,9 @@ FILM_MODELS = ("vf", "vfst", "st")
 #: nearest to it (instead of the vertex segments' own tensions, which sit l/2 away): measured on a
 #: Y-junction, the transferred molecules then converge ~20x better at h = 0.08-0.04.
 EXTRAPOLATE = True
+#: Up to this many vertices the vertex velocities of the fast path are computed with Python
+#: scalars (measured 5.7 instead of 12.2 us for the device's two vertices); above, vectorised.
+SCALAR_VERTICES = 8
 
 
 class Dynamics:
@@ -282,6 +287,7 @@ class Dynamics:
         local[pins] = self.nv + self.nip + np.arange(len(pins))
         self._pinz = self.net.X[pins, 0] + 1j * self.net.X[pins, 1]
         self._sa, self._sb = local[tp.seg_a], local[tp.seg_b]
+        self._zbuf = np.concatenate([np.zeros(self.nv + self.nip, np.complex128), self._pinz])
         # one gather for both neighbours of the interior points: [prev..., next...]
         self._ipn = np.concatenate([tp.ip_prev, tp.ip_next])
         # one gather for the vertex segments and the next ones along their films
@@ -309,7 +315,8 @@ class Dynamics:
         # Written for few numpy calls (the arrays are small, each call costs ~1 us of
         # overhead); the plain (n, 2) path is :meth:`rhs_reference`.
         c, nv, nip = self.coord, self.nv, self.nip
-        z = np.concatenate([y[:c].view(np.complex128), self._pinz])
+        z = self._zbuf  # [free points, pins]; the pins are constant
+        z[:c // 2] = y[:c].view(np.complex128)
         d = z[self._sb] - z[self._sa]
         l = np.abs(d)
         u = d / l
@@ -333,7 +340,20 @@ class Dynamics:
                 lv = l[vs]
             add = np.add.reduce
             F = add(gu[vs] * self._vsign, axis=1)
-            if self.drag == "normal":
+            if self.drag == "normal" and nv <= SCALAR_VERTICES:
+                # the same formula as below with Python scalars (few vertices: cheaper than
+                # a dozen numpy calls on (nv,)-arrays)
+                res = []
+                rows = zip(F.tolist(), lv.tolist(), (d[vs] * u[vs]).tolist(), strict=True)
+                for f, ll, du in rows:
+                    W = ll[0] + ll[1] + ll[2]
+                    S = du[0] + du[1] + du[2]
+                    den = W * W - (S.real * S.real + S.imag * S.imag)
+                    # a degenerate trial state gives NaN (rejected by the caller), as numpy
+                    res.append(4.0 * (W * f + S * f.conjugate()) / den if den != 0.0
+                               else complex(math.nan, math.nan))
+                oz[:nv] = res
+            elif self.drag == "normal":
                 # sum_i (l_i/2)(I - e_i e_i^T) v = F  <=>  (W v - S conj(v))/2 = F with
                 # W = sum l_i, S = sum l_i e_i^2 = sum d_i u_i (e_i = +-u_i):
                 # v = 4 (W F + S conj F) / (W^2 - |S|^2)
