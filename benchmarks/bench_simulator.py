@@ -9,6 +9,9 @@ Timings: median wall time of one converged vfst relaxation (mu_hat = E_hat = 1, 
 to equilibrium, default resolution h = 0.02, rtol = 1e-4) and of a 10 x 10 (mu_hat, E_hat) sweep
 (mu_hat in [0.1, 1], E_hat in [0.1, 2]) run serially in this process (targets 0.5 s and 60 s).
 CPU time is printed too: on a shared machine it is the better measure of the code's own cost.
+Also printed: right-hand-side evaluations per relaxation, the time of one right-hand side on
+the device at t = 1, and (``--rkc-only``) the same with the implicit BDF tail switched off
+(``simulator.integrate.BDF_STAGES = None``, the reference RKC-only path).
 """
 
 from __future__ import annotations
@@ -43,13 +46,47 @@ def _t80(args):
     return sim.simulate("vfst", sim.Params(E_hat=E, mu_hat=m)).time_to_fraction(0.8)
 
 
+def _rhs_cost(model: str, repeat: int = 2000) -> tuple[float, int]:
+    """Median microseconds of one right-hand side of the device at t = 1 (and its size)."""
+    from simulator.films import run
+    from simulator.network import Network
+    from simulator.rhs import Dynamics
+
+    p = sim.Params(E_hat=1.0, mu_hat=1.0)
+    state = run(Network.device(sim.Geometry(), p.seg_length), p, model, t_end=1.0,
+                t1_length=min(0.5 * p.seg_length, 0.025)).network
+    dyn = Dynamics(state, p, model)
+    y = dyn.pack(state)
+    ts = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            dyn.rhs(y)
+        ts.append((time.perf_counter() - t0) / repeat * 1e6)
+    return statistics.median(ts), dyn.n
+
+
+def _count_rhs(model: str) -> tuple[int, int, int]:
+    from simulator.films import run
+    from simulator.network import Network
+
+    p = sim.Params(E_hat=1.0, mu_hat=1.0)
+    out = run(Network.device(sim.Geometry(), p.seg_length), p, model,
+              t1_length=min(0.5 * p.seg_length, 0.025))
+    return out.log.n_rhs, out.log.n_steps, out.log.n_bdf_steps
+
+
 def timings(repeat: int, sweep: bool, jobs: int = 1) -> None:
     print(f"load average before: {os.getloadavg()}")
     for model in ("vfst", "vf", "st"):
         w, c, r = _time(lambda m=model: sim.simulate(m, sim.Params(E_hat=1.0, mu_hat=1.0)),
                         repeat)
+        us, n = _rhs_cost(model)
+        nrhs, nsteps, nbdf = _count_rhs(model)
         print(f"{model:5s} one relaxation to equilibrium: median wall {w:.3f} s, cpu {c:.3f} s "
-              f"({r.n_steps} steps, t_end {r.t[-1]:.1f}, t80 {r.time_to_fraction(0.8):.5f})")
+              f"({r.n_steps} steps, t_end {r.t[-1]:.1f}, t80 {r.time_to_fraction(0.8):.6f}); "
+              f"{nrhs} RHS evaluations ({nsteps} steps, {nbdf} of them BDF); one RHS "
+              f"{us:.1f} us ({n} unknowns)", flush=True)
     if sweep:
         mus = np.linspace(0.1, 1.0, 10)
         Es = np.linspace(0.1, 2.0, 10)
@@ -102,7 +139,14 @@ def main(argv=None) -> int:
     ap.add_argument("--no-sweep", action="store_true")
     ap.add_argument("--accuracy", action="store_true")
     ap.add_argument("--jobs", type=int, default=1, help="processes for the sweep")
+    ap.add_argument("--rkc-only", action="store_true",
+                    help="switch the implicit BDF tail off (reference RKC-only path)")
     args = ap.parse_args(argv)
+    if args.rkc_only:
+        import simulator.integrate as integ
+
+        integ.BDF_STAGES = None
+        print("RKC only (BDF tail switched off)")
     print(f"machine: {platform.machine()} cores={os.cpu_count()} "
           f"python={platform.python_version()} numpy={np.__version__}")
     timings(args.repeat, not args.no_sweep, args.jobs)
