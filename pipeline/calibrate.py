@@ -387,7 +387,7 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
     h, w = frame.shape[:2]
     c = np.array([float(centre[0]), float(centre[1])])
     r = float(radius)
-    img = np.asarray(frame, dtype=np.float32)
+    img = np.asarray(frame)  # converted to float32 per ROI only (no whole-frame copy)
     th = np.linspace(0, 2 * np.pi, 90, endpoint=False)
     dirs = np.c_[np.cos(th), np.sin(th)]
     from .detect import _bilinear
@@ -402,7 +402,7 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
         y0, y1 = max(int(c[1]) - R, 0), min(int(c[1]) + R + 1, h)
         if x1 - x0 < 5 or y1 - y0 < 5:
             break
-        roi = img[y0:y1, x0:x1]
+        roi = np.asarray(img[y0:y1, x0:x1], dtype=np.float32)
         pin_s = _bilinear(roi, c[0] - x0 + r * disc[:, 0], c[1] - y0 + r * disc[:, 1])
         rr_ = np.r_[1.6 * r + 2, 1.8 * r + 2.5, 2.0 * r + 3]
         RX = c[0] - x0 + rr_[:, None] * np.cos(ring_th)[None, :]

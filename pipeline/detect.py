@@ -32,6 +32,7 @@ Image coordinates: x right, y down, pixel centres at integers.
 from __future__ import annotations
 
 import math
+import statistics
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -130,8 +131,10 @@ class BranchFit:
         return np.array([-self.t[1], self.t[0]])
 
     def local(self, x: np.ndarray) -> tuple[float, float]:
-        d = np.asarray(x, float) - self.origin
-        return float(d @ self.t), float(d @ self.n)
+        dx = float(x[0]) - float(self.origin[0])
+        dy = float(x[1]) - float(self.origin[1])
+        tx, ty = float(self.t[0]), float(self.t[1])
+        return dx * tx + dy * ty, -dx * ty + dy * tx
 
     def b_at(self, a):
         c = self.coef
@@ -151,8 +154,11 @@ class BranchFit:
                 + self.b_at(a)[:, None] * self.n[None, :])
 
     def tangent_at(self, a: float) -> np.ndarray:
-        d = self.t + self.slope_at(a) * self.n
-        return d / np.linalg.norm(d)
+        s = float(self.slope_at(a))
+        tx, ty = float(self.t[0]), float(self.t[1])
+        dx, dy = tx - s * ty, ty + s * tx
+        nd = math.hypot(dx, dy)
+        return np.array([dx / nd, dy / nd])
 
 
 @dataclass(frozen=True)
@@ -556,6 +562,40 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0):
     return out
 
 
+def _solve_degrees(M, y, max_deg):
+    """Normal equations of degrees 1..``max_deg`` in one LAPACK call.
+
+    Returns a list (index = degree - 1) of ``(coef, inverse)`` or None where the leading
+    block of ``M`` is singular. Each degree's block is padded with the identity (which does
+    not change its solution or inverse) so that all are solved as one stacked system, with
+    ``[y | I]`` as right-hand sides.
+    """
+    D = max_deg + 1
+    A = np.zeros((max_deg, D, D))
+    B = np.zeros((max_deg, D, D + 1))
+    eye = np.eye(D)
+    for i in range(max_deg):
+        d = i + 2
+        A[i] = eye
+        A[i, :d, :d] = M[:d, :d]
+        B[i, :d, 0] = y[:d]
+    B[:, :, 1:] = eye
+    try:
+        X = np.linalg.solve(A, B)
+    except np.linalg.LinAlgError:
+        out = []
+        for i in range(max_deg):
+            d = i + 2
+            try:
+                X1 = np.linalg.solve(M[:d, :d], np.c_[y[:d], np.eye(d)])
+            except np.linalg.LinAlgError:
+                out.append(None)
+                continue
+            out.append((X1[:, 0], X1[:, 1:]))
+        return out
+    return [(X[i, :i + 2, 0], X[i, :i + 2, 1:i + 3]) for i in range(max_deg)]
+
+
 def _poly_fit(Ag, Bc, W, amp, var, origin, t, app):
     """Weighted polynomial fit of row centres ``Bc(Ag)``: degree 1..3, the lowest the data do
     not reject (F-test, ~1 %), after dropping rows more than 3 robust sigmas off."""
@@ -563,44 +603,47 @@ def _poly_fit(Ag, Bc, W, amp, var, origin, t, app):
     max_deg = 3 if (len(Ag) >= 16 and span >= 15.0) else 2 if (len(Ag) >= 8 and span >= 8.0) \
         else 1
     sc = max(span, 1.0)  # polynomial in a/sc for conditioning
-    X4 = np.vander(Ag / sc, max_deg + 1, increasing=True)
+    u = Ag / sc
+    X4 = np.empty((len(Ag), max_deg + 1))
+    X4[:, 0] = 1.0
+    for k in range(1, max_deg + 1):
+        X4[:, k] = X4[:, k - 1] * u
 
     def moments(sel):
-        Xw = X4[sel].T * W[sel]
-        return Xw @ X4[sel], Xw @ Bc[sel], float(W[sel] @ (Bc[sel] ** 2))
+        Xs = X4 if sel is None else X4[sel]
+        Ws = W if sel is None else W[sel]
+        Bs = Bc if sel is None else Bc[sel]
+        Xw = Xs.T * Ws
+        return Xw @ Xs, Xw @ Bs, float(Ws @ (Bs * Bs))
 
-    def solve(M, y, deg):
-        try:
-            return np.linalg.solve(M[:deg + 1, :deg + 1], y[:deg + 1])
-        except np.linalg.LinAlgError:
-            return None
-
-    sel = np.ones(len(Ag), bool)
-    M, y, bb = moments(sel)
-    c = solve(M, y, max_deg)
-    if c is None:
+    M, y, bb = moments(None)
+    sols = _solve_degrees(M, y, max_deg)
+    if sols[-1] is None:
         return None
-    res = Bc - X4[:, :max_deg + 1] @ c
+    res = Bc - X4 @ sols[-1][0]
     ares = np.abs(res)
     sig = 1.2533 * float(ares.mean())  # mean absolute deviation -> sigma (Gaussian)
     keep = ares <= max(3.0 * sig, 0.05)
+    sel = np.ones(len(Ag), bool)
     if keep.sum() >= max_deg + 3 and not keep.all():
         sel = keep
         M, y, bb = moments(sel)
+        sols = _solve_degrees(M, y, max_deg)
     n = int(sel.sum())
     best = None
     for deg in range(1, max_deg + 1):
-        c = solve(M, y, deg)
+        sol = sols[deg - 1]
         dof = n - (deg + 1)
-        if c is None or dof < 1:
+        if sol is None or dof < 1:
             break
+        c = sol[0]
         rss = max(bb - float(c @ y[:deg + 1]), 0.0)
         if best is not None and (best[2] - rss) / max(rss / dof, 1e-300) < 7.0:
             break
-        best = (deg, c, rss, dof)
+        best = (deg, c, rss, dof, sol[1])
     if best is None:
         return None
-    deg, c, _, dof = best
+    deg, c, _, dof, Minv = best
     res = (Bc - X4[:, :deg + 1] @ c)[sel]
     Wsel = W[sel]
     rss = float(Wsel @ (res * res))
@@ -614,10 +657,6 @@ def _poly_fit(Ag, Bc, W, amp, var, origin, t, app):
             rho = float(res[lag:] @ res[:-lag]) / r0 if r0 > 0 else 0.0
             infl += 2.0 * max(rho, 0.0)
         s0 *= infl
-    try:
-        Minv = np.linalg.inv(M[:deg + 1, :deg + 1])
-    except np.linalg.LinAlgError:
-        return None
     D = np.diag(sc ** -np.arange(deg + 1, dtype=float))
     coef = np.zeros(NC)
     coef[:deg + 1] = D @ c
@@ -637,7 +676,8 @@ def _solve_vertex(fits, x0, floor_var=1e-4):
     if len(fits) < 2:
         return None, None
     x, y = float(x0[0]), float(x0[1])
-    pars = [(f.origin[0], f.origin[1], f.t[0], f.t[1], f.coef, f.cov) for f in fits]
+    pars = [(float(f.origin[0]), float(f.origin[1]), float(f.t[0]), float(f.t[1]),
+             f.coef.tolist(), f.cov.tolist()) for f in fits]
     for _ in range(10):
         s11 = s12 = s22 = g1 = g2 = 0.0
         for ox, oy, tx, ty, c, C in pars:
@@ -647,8 +687,11 @@ def _solve_vertex(fits, x0, floor_var=1e-4):
             r = b - (c[0] + a * (c[1] + a * (c[2] + a * c[3])))
             sl = c[1] + a * (2.0 * c[2] + 3.0 * a * c[3])
             jx, jy = -ty - sl * tx, tx - sl * ty
-            v = a ** np.arange(NC, dtype=float)
-            var = float(v @ C @ v)
+            a2 = a * a
+            a3 = a2 * a
+            var = 0.0
+            for vi, row in zip((1.0, a, a2, a3), C, strict=True):
+                var += vi * (row[0] + a * row[1] + a2 * row[2] + a3 * row[3])
             wgt = 1.0 / (max(var, 0.0) + floor_var)
             s11 += wgt * jx * jx
             s12 += wgt * jx * jy
@@ -813,11 +856,11 @@ def detect_frame(frame: np.ndarray, calibration, appearance: Appearance,
     if frame.ndim != 2:
         raise ValueError(f"frame must be 2-D grey, got shape {frame.shape}")
     app = appearance
+    ex = _device_ex(calibration)  # the image->device map does not depend on pins_px
     if pins_px is not None and calibration is not None:
         from dataclasses import replace
 
         calibration = replace(calibration, pins_px=np.asarray(pins_px, float))
-    ex = _device_ex(calibration)
     pr = _prior_from_detection(prior, before, app)
     flags = []
     if pr is None:
@@ -843,12 +886,24 @@ def _with_flags(det: Detection, extra) -> Detection:
     return replace(det, flags=tuple(dict.fromkeys(list(det.flags) + list(extra))))
 
 
+#: device x axis per calibration object (id -> (calibration, ex)); the calibration is kept
+#: referenced so that its id cannot be reused while cached
+_EX_CACHE: dict[int, tuple[object, np.ndarray]] = {}
+
+
 def _device_ex(cal) -> np.ndarray:
     if cal is None:
         return np.array([1.0, 0.0])
+    hit = _EX_CACHE.get(id(cal))
+    if hit is not None and hit[0] is cal:
+        return hit[1].copy()
     p = cal.to_image(np.array([[0.0, 0.0], [cal.d1_m, 0.0]]))
     d = p[1] - p[0]
-    return d / np.linalg.norm(d)
+    ex = d / np.linalg.norm(d)
+    if len(_EX_CACHE) >= 16:
+        _EX_CACHE.clear()
+    _EX_CACHE[id(cal)] = (cal, ex)
+    return ex.copy()
 
 
 def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
@@ -973,9 +1028,9 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         flags.append("no_films")
     widths = [f.width_px for f in fits if f is not None and math.isfinite(f.width_px)]
     amps = [f.amplitude for f in fits if f is not None]
-    if widths and np.median(widths) > 1.8 * app.width_px + 1.0:
+    if widths and statistics.median(widths) > 1.8 * app.width_px + 1.0:
         flags.append("blur")
-    if amps and np.median(amps) < 0.35 * app.amplitude:
+    if amps and statistics.median(amps) < 0.35 * app.amplitude:
         flags.append("low_contrast")
     Lc = float(np.linalg.norm(V[1] - V[0]))
     if central is not None:
