@@ -625,7 +625,9 @@ def verdicts_U6(summ, curv, coarse=None) -> list[Verdict]:
                            "length h and 2h, and its order in h (agrees if the gap is below 1e-3 "
                            "or is a discretisation error, order > 0.7). At E = 0 the tensions "
                            "stay uniform, so only a discrete drag term can differ",
-                           f"h: {gaps[0] / lf:.3g}; 2h: {gaps[1] / lf:.3g}; order {order:.2f}",
+                           f"h: {gaps[0] / lf:.3g}; 2h: {gaps[1] / lf:.3g}"
+                           + (" (below 1e-3: the same dynamics)" if small else "")
+                           + f"; order {order:.2f}",
                            st))
     else:
         out.append(Verdict(claims[5], "VF and VF+ST (E=0) runs", missing("VF", "VF+ST, E=0"),
