@@ -217,11 +217,17 @@ class Detection:
 def _hat(img: np.ndarray, app_dark: bool, kernel: int, pre_sigma: float) -> np.ndarray:
     import cv2
 
+    ker = cv2.getStructuringElement(cv2.MORPH_RECT, (kernel, kernel))
+    op = cv2.MORPH_BLACKHAT if app_dark else cv2.MORPH_TOPHAT
+    if pre_sigma <= 0 and img.dtype in (np.uint8, np.uint16):
+        # integer frames: min/max filters and the hat difference (closing >= img >= opening)
+        # are exact in the native type, and several times faster than in float32
+        r = cv2.morphologyEx(np.ascontiguousarray(img), op, ker,
+                             borderType=cv2.BORDER_REPLICATE)
+        return r.astype(np.float32)
     f = img.astype(np.float32, copy=False)
     if pre_sigma > 0:
         f = cv2.GaussianBlur(f, (0, 0), pre_sigma)
-    ker = cv2.getStructuringElement(cv2.MORPH_RECT, (kernel, kernel))
-    op = cv2.MORPH_BLACKHAT if app_dark else cv2.MORPH_TOPHAT
     return cv2.morphologyEx(f, op, ker, borderType=cv2.BORDER_REPLICATE)
 
 
@@ -467,19 +473,23 @@ def _fit_piece(ridge, x0, y0, origin, t, pred, a_lo, a_hi, band, app, exclude=()
                        centred)[0]
 
 
-def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0):
+def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0, groups=None):
     """Fit film pieces from transverse ridge profiles, all pieces at once.
 
-    Each spec is ``(origin, t, pred, a_lo, a_hi, exclude)`` with ``exclude`` None or
-    ``(point, radius)``. The ridge is sampled (bilinear, ``cv2.remap``) on a grid that follows
-    the predicted curve ``pred`` (polynomial coefficients in the piece's frame): 1 px along the
-    film, 0.5 px across it over +-``band``. In each row the film centre is found by a mean
-    shift of the background-subtracted profile inside a window of the film's width (its fixed
-    point is the centre of a symmetric profile, whatever the noise in the window); rows whose
-    peak (on 5-row averages) is below the threshold are dropped, and a piece whose film does
-    not run through at least half of its usable rows is rejected (None). ``centred``: the
-    window starts on the predicted curve (refinement) instead of on each row's peak. The row
-    centres are then fitted by :func:`_poly_fit`.
+    Each spec is ``(origin, t, pred, a_lo, a_hi, exclude[, centred[, da]])`` with ``exclude``
+    None or ``(point, radius)``. The ridge is sampled (bilinear, ``cv2.remap``) on a grid that
+    follows the predicted curve ``pred`` (polynomial coefficients in the piece's frame): ``da``
+    px along the film (default the argument, 1 px), 0.5 px across it over +-``band``. In each
+    row the film centre is found by a mean shift of the background-subtracted profile inside a
+    window of the film's width (its fixed point is the centre of a symmetric profile, whatever
+    the noise in the window); rows whose peak (on 5-row averages) is below the threshold are
+    dropped, and a piece whose film does not run through at least half of its usable rows is
+    rejected (None). ``centred``: the window starts on the predicted curve (refinement)
+    instead of on each row's peak. The row centres are then fitted by :func:`_poly_fit`.
+
+    ``groups`` (one label per spec, default all equal): the 5-row averages of a piece run over
+    the rows sampled for its group (as long as the group's longest piece), so that pieces
+    fitted together in one call give exactly what separate calls per group would.
     """
     import cv2
 
@@ -489,19 +499,24 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0):
     if not live:
         return out
     specs = [specs[k] for k in live]
+    grp = [0] * len(specs) if groups is None else [groups[k] for k in live]
     K = len(specs)
-    n_a = int(max(math.floor((sp[4] - sp[3]) / da) + 1 for sp in specs))
+    das = [float(sp[7]) if len(sp) > 7 else float(da) for sp in specs]
+    n_k = [int(math.floor((sp[4] - sp[3]) / d) + 1) for sp, d in zip(specs, das, strict=True)]
+    n_a = max(n_k)
     Bo = np.arange(-band, band + 1e-9, 0.5)
     nb = len(Bo)
-    step = np.arange(n_a, dtype=float) * da
-    A = np.array([sp[3] for sp in specs])[:, None] + step[None, :]
+    step = np.arange(n_a, dtype=float)
+    A = np.array([sp[3] for sp in specs])[:, None] + step[None, :] * np.array(das)[:, None]
     valid = A <= np.array([sp[4] for sp in specs])[:, None] + 1e-9
     O = np.array([sp[0] for sp in specs], float) - [x0, y0]
     T = np.array([sp[1] for sp in specs], float)
-    N = np.c_[-T[:, 1], T[:, 0]]
+    N = np.empty_like(T)
+    N[:, 0] = -T[:, 1]
+    N[:, 1] = T[:, 0]
     Cp = np.zeros((K, NC))
     for k, sp in enumerate(specs):
-        c = np.asarray(sp[2], float)
+        c = sp[2]
         Cp[k, :len(c)] = c
     bp = Cp[:, 0:1] + A * (Cp[:, 1:2] + A * (Cp[:, 2:3] + A * Cp[:, 3:4]))
     cx = O[:, 0:1] + A * T[:, 0:1] + bp * N[:, 0:1]
@@ -510,22 +525,38 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0):
     Y = (cy[:, :, None] + Bo[None, None, :] * N[:, 1, None, None]).astype(np.float32)
     v = cv2.remap(ridge, X.reshape(K * n_a, nb), Y.reshape(K * n_a, nb), cv2.INTER_LINEAR,
                   borderMode=cv2.BORDER_CONSTANT, borderValue=float(app.base))
-    v = v.reshape(K, n_a, nb) - np.float32(app.base)
+    v = v.reshape(K, n_a, nb)
+    v -= np.float32(app.base)
     h, w = ridge.shape
     inside = (cx >= band) & (cx <= w - 1 - band) & (cy >= band) & (cy <= h - 1 - band)
     # 5-row running mean along the film (for the peaks and the row backgrounds)
-    cs = np.concatenate([np.zeros((K, 1, nb), v.dtype), np.cumsum(v, axis=1)], axis=1)
-    kk = min(2, (n_a - 1) // 2)
-    lo = np.clip(np.arange(n_a) - kk, 0, n_a)
-    hi = np.clip(np.arange(n_a) + kk + 1, 0, n_a)
-    vs = (cs[:, hi] - cs[:, lo]) / (hi - lo)[None, :, None]
+    cs = np.empty((K, n_a + 1, nb), v.dtype)
+    cs[:, 0] = 0.0
+    np.cumsum(v, axis=1, out=cs[:, 1:])
+    ii = np.arange(n_a)
+    if len(set(grp)) == 1:
+        kk = min(2, (n_a - 1) // 2)
+        lo = np.maximum(ii - kk, 0)
+        hi = np.minimum(ii + kk + 1, n_a)
+        vs = (cs[:, hi] - cs[:, lo]) / (hi - lo)[None, :, None]
+    else:
+        lo = np.empty((K, n_a), int)
+        hi = np.empty((K, n_a), int)
+        for k in range(K):
+            ng = max(n_k[q] for q in range(K) if grp[q] == grp[k])
+            kk = min(2, (ng - 1) // 2)
+            lo[k] = np.clip(ii - kk, 0, ng)
+            hi[k] = np.clip(ii + kk + 1, 0, ng)
+        kx = np.arange(K)[:, None]
+        vs = (cs[kx, hi] - cs[kx, lo]) / np.maximum(hi - lo, 1)[:, :, None]
     hw = 0.5 * app.width_px + 1.5
     cen_k = np.array([bool(sp[6]) if len(sp) > 6 else bool(centred) for sp in specs])
     j = np.argmax(vs, axis=2)
-    peak = np.take_along_axis(vs, j[:, :, None], axis=2)[:, :, 0]
+    peak = vs.max(axis=2)
     if cen_k.any():
         j0 = int(np.argmin(np.abs(Bo)))
-        pk0 = np.where((np.abs(Bo) <= hw)[None, None, :], vs, -np.inf).max(axis=2)
+        win = np.nonzero(np.abs(Bo) <= hw)[0]
+        pk0 = vs[:, :, win[0]:win[-1] + 1].max(axis=2)
         j = np.where(cen_k[:, None], j0, j)
         peak = np.where(cen_k[:, None], pk0, peak)
     usable = inside & valid
@@ -537,17 +568,23 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0):
     good = usable & (peak > thr)
     mj = Bo[j]
     outer = np.abs(Bo[None, None, :] - mj[:, :, None]) > hw + 1.5
-    n_out = outer.sum(axis=2)
-    base_row = (vs * outer).sum(axis=2) / np.maximum(n_out, 1)
-    vv = np.clip(v - base_row[:, :, None], 0.0, None)
+    n_out = np.count_nonzero(outer, axis=2)
+    base_row = np.where(outer, vs, 0.0).sum(axis=2) / np.maximum(n_out, 1)
+    vv = v - base_row[:, :, None]
+    np.maximum(vv, 0.0, out=vv)
     m = mj.astype(float)
+    Bo2 = Bo * Bo
     for _ in range(3):
-        om = np.clip(hw + 0.5 - np.abs(Bo[None, None, :] - m[:, :, None]), 0.0, 1.0)
+        om = np.abs(Bo[None, None, :] - m[:, :, None])
+        np.subtract(hw + 0.5, om, out=om)
+        np.clip(om, 0.0, 1.0, out=om)
         wts = om * vv
         W = wts.sum(axis=2)
-        m = np.where(W > 0, (wts * Bo).sum(axis=2) / np.where(W > 0, W, 1.0), m)
+        pos = W > 0
+        Wd = np.where(pos, W, 1.0)
+        m = np.where(pos, (wts @ Bo) / Wd, m)
     cen = m
-    var = (wts * Bo * Bo).sum(axis=2) / np.where(W > 0, W, 1.0) - cen * cen
+    var = (wts @ Bo2) / Wd - cen * cen
     ok = good & (W > 0.25 * thr)
     n_good = good.sum(axis=1)
     n_use = usable.sum(axis=1)
@@ -562,88 +599,123 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0):
     return out
 
 
-def _solve_degrees(M, y, max_deg):
-    """Normal equations of degrees 1..``max_deg`` in one LAPACK call.
+def _nested_cholesky(G, D):
+    """Cholesky factor of the normal matrix ``G[:D, :D]`` and ``z = L^-1 y`` (``y =
+    G[:D, D]``), as lists (4x4 at most: plain Python beats LAPACK call overheads).
 
-    Returns a list (index = degree - 1) of ``(coef, inverse)`` or None where the leading
-    block of ``M`` is singular. Each degree's block is padded with the identity (which does
-    not change its solution or inverse) so that all are solved as one stacked system, with
-    ``[y | I]`` as right-hand sides.
+    The leading ``d x d`` block of ``L`` (and of ``z``) is the factor of the leading block of
+    the matrix, so one factorisation serves every polynomial degree: the weighted residual
+    sum of squares of degree ``d - 1`` is ``G[D, D] - sum(z[:d] ** 2)``. Returns ``(L, z,
+    n_ok)``, ``n_ok`` the number of leading pivots that are positive (numerically: above
+    1e-13 of their diagonal entry); degrees with more parameters are singular.
     """
-    D = max_deg + 1
-    A = np.zeros((max_deg, D, D))
-    B = np.zeros((max_deg, D, D + 1))
-    eye = np.eye(D)
-    for i in range(max_deg):
-        d = i + 2
-        A[i] = eye
-        A[i, :d, :d] = M[:d, :d]
-        B[i, :d, 0] = y[:d]
-    B[:, :, 1:] = eye
-    try:
-        X = np.linalg.solve(A, B)
-    except np.linalg.LinAlgError:
-        out = []
-        for i in range(max_deg):
-            d = i + 2
-            try:
-                X1 = np.linalg.solve(M[:d, :d], np.c_[y[:d], np.eye(d)])
-            except np.linalg.LinAlgError:
-                out.append(None)
-                continue
-            out.append((X1[:, 0], X1[:, 1:]))
-        return out
-    return [(X[i, :i + 2, 0], X[i, :i + 2, 1:i + 3]) for i in range(max_deg)]
+    L = [[0.0] * D for _ in range(D)]
+    z = [0.0] * D
+    n_ok = D
+    for i in range(D):
+        Li = L[i]
+        Gi = G[i]
+        for j in range(i):
+            Lj = L[j]
+            acc = Gi[j]
+            for k in range(j):
+                acc -= Li[k] * Lj[k]
+            Li[j] = acc / Lj[j]
+        acc = Gi[i]
+        for k in range(i):
+            acc -= Li[k] * Li[k]
+        if not acc > 1e-13 * Gi[i]:
+            n_ok = i
+            break
+        Li[i] = math.sqrt(acc)
+        acc = Gi[D]
+        for k in range(i):
+            acc -= Li[k] * z[k]
+        z[i] = acc / Li[i]
+    return L, z, n_ok
+
+
+def _back_solve(L, z, d):
+    """``c = L_d^-T z_d`` for the leading ``d`` parameters."""
+    c = [0.0] * d
+    for i in range(d - 1, -1, -1):
+        acc = z[i]
+        for k in range(i + 1, d):
+            acc -= L[k][i] * c[k]
+        c[i] = acc / L[i][i]
+    return np.array(c)
+
+
+def _inverse_from_cholesky(L, d):
+    """``(L_d L_d^T)^-1`` for the leading ``d x d`` block."""
+    Li = np.zeros((d, d))
+    for j in range(d):
+        Li[j, j] = 1.0 / L[j][j]
+        for i in range(j + 1, d):
+            acc = 0.0
+            for k in range(j, i):
+                acc -= L[i][k] * Li[k, j]
+            Li[i, j] = acc / L[i][i]
+    return Li.T @ Li
 
 
 def _poly_fit(Ag, Bc, W, amp, var, origin, t, app):
     """Weighted polynomial fit of row centres ``Bc(Ag)``: degree 1..3, the lowest the data do
-    not reject (F-test, ~1 %), after dropping rows more than 3 robust sigmas off."""
+    not reject (F-test, ~1 %), after dropping rows more than 3 robust sigmas off.
+
+    One Cholesky factorisation of the normal equations serves all degrees (see
+    :func:`_nested_cholesky`)."""
     span = float(Ag[-1] - Ag[0])
     max_deg = 3 if (len(Ag) >= 16 and span >= 15.0) else 2 if (len(Ag) >= 8 and span >= 8.0) \
         else 1
+    D = max_deg + 1
     sc = max(span, 1.0)  # polynomial in a/sc for conditioning
     u = Ag / sc
-    X4 = np.empty((len(Ag), max_deg + 1))
-    X4[:, 0] = 1.0
-    for k in range(1, max_deg + 1):
-        X4[:, k] = X4[:, k - 1] * u
+    Z = np.empty((len(Ag), D + 1))  # [1, u, u^2, u^3 | Bc]
+    Z[:, 0] = 1.0
+    for k in range(1, D):
+        Z[:, k] = Z[:, k - 1] * u
+    Z[:, D] = Bc
+    X4 = Z[:, :D]
 
-    def moments(sel):
-        Xs = X4 if sel is None else X4[sel]
+    def factor(sel):
+        Zs = Z if sel is None else Z[sel]
         Ws = W if sel is None else W[sel]
-        Bs = Bc if sel is None else Bc[sel]
-        Xw = Xs.T * Ws
-        return Xw @ Xs, Xw @ Bs, float(Ws @ (Bs * Bs))
+        G = ((Zs.T * Ws) @ Zs).tolist()  # [[M, y], [y^T, bb]]
+        return G, _nested_cholesky(G, D)
 
-    M, y, bb = moments(None)
-    sols = _solve_degrees(M, y, max_deg)
-    if sols[-1] is None:
+    G, (L, z, n_ok) = factor(None)
+    if n_ok < D:
         return None
-    res = Bc - X4 @ sols[-1][0]
+    res = Bc - X4 @ _back_solve(L, z, D)
     ares = np.abs(res)
     sig = 1.2533 * float(ares.mean())  # mean absolute deviation -> sigma (Gaussian)
     keep = ares <= max(3.0 * sig, 0.05)
     sel = np.ones(len(Ag), bool)
     if keep.sum() >= max_deg + 3 and not keep.all():
         sel = keep
-        M, y, bb = moments(sel)
-        sols = _solve_degrees(M, y, max_deg)
+        G, (L, z, n_ok) = factor(sel)
+    bb = G[D][D]
     n = int(sel.sum())
     best = None
+    zz = 0.0
+    for k in range(2):
+        zz += z[k] * z[k] if k < n_ok else 0.0
     for deg in range(1, max_deg + 1):
-        sol = sols[deg - 1]
         dof = n - (deg + 1)
-        if sol is None or dof < 1:
+        if deg + 1 > n_ok or dof < 1:
             break
-        c = sol[0]
-        rss = max(bb - float(c @ y[:deg + 1]), 0.0)
-        if best is not None and (best[2] - rss) / max(rss / dof, 1e-300) < 7.0:
+        if deg > 1:
+            zz += z[deg] * z[deg]
+        rss = max(bb - zz, 0.0)
+        if best is not None and (best[1] - rss) / max(rss / dof, 1e-300) < 7.0:
             break
-        best = (deg, c, rss, dof, sol[1])
+        best = (deg, rss, dof)
     if best is None:
         return None
-    deg, c, _, dof, Minv = best
+    deg, _, dof = best
+    c = _back_solve(L, z, deg + 1)
+    Minv = _inverse_from_cholesky(L, deg + 1)
     res = (Bc - X4[:, :deg + 1] @ c)[sel]
     Wsel = W[sel]
     rss = float(Wsel @ (res * res))
@@ -956,14 +1028,16 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
                 a_v, _ = f.local(v)
                 a_lo, a_hi = a_lo + a_v, a_hi + a_v
             specs.append((o, t, pred, a_lo, a_hi, (other, app.a_min), not wide))
-        fits = _fit_pieces(r, x0, y0, specs, band, app)
         central_pred = None
         Lp = float(np.linalg.norm(V[1] - V[0]))
-        if not wide and Lp > 2 * app.a_min + 4.0:  # central film from the predicted vertices
-            central_pred = _fit_pieces(
-                r, x0, y0, [(V[0].copy(), (V[1] - V[0]) / Lp, (0.0, 0.0, 0.0), app.a_min,
-                             Lp - app.a_min, None, False)], band, app,
-                da=max(1.0, (Lp - 2 * app.a_min) / 60.0))[0]
+        if not wide and Lp > 2 * app.a_min + 4.0:
+            # central film from the predicted vertices, fitted in the same pass
+            specs.append((V[0].copy(), (V[1] - V[0]) / Lp, (0.0, 0.0, 0.0), app.a_min,
+                          Lp - app.a_min, None, False, max(1.0, (Lp - 2 * app.a_min) / 60.0)))
+            fits = _fit_pieces(r, x0, y0, specs, band, app, groups=(0, 0, 0, 0, 1))
+            fits, central_pred = fits[:4], fits[4]
+        else:
+            fits = _fit_pieces(r, x0, y0, specs, band, app)
         if sum(f is not None for f in fits) < 3:
             return Detection(phase="none", flags=("no_films",), branches=tuple(fits) + (None,))
         # topology from the lateral films
