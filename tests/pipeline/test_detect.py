@@ -135,3 +135,79 @@ def test_polarity_on_flat_dark_background():
     assert app.width_px == pytest.approx(sy.LOOKS["reflected"].film_width_px, abs=1.0)
     d = de.detect_frame(fr[0], c, app)
     assert d.l1_px == pytest.approx(truth.l1_px.iloc[0], abs=0.2)
+
+
+# --------------------------------------------------------------------------- fast numerics
+def test_integer_hat_equals_float_hat():
+    """The hat transform computed in uint8/uint16 is exactly the float32 one."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    for dt in (np.uint8, np.uint16):
+        img = (rng.random((60, 80)) * np.iinfo(dt).max).astype(dt)
+        for dark in (True, False):
+            for k in (3, 9, 15):
+                got = de._hat(img, dark, k, 0.0)
+                ker = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+                op = cv2.MORPH_BLACKHAT if dark else cv2.MORPH_TOPHAT
+                ref = cv2.morphologyEx(img.astype(np.float32), op, ker,
+                                       borderType=cv2.BORDER_REPLICATE)
+                assert got.dtype == np.float32
+                np.testing.assert_array_equal(got, ref)
+
+
+def test_nested_cholesky_gives_every_degree():
+    """One factorisation: each leading block gives that degree's weighted LSQ solution, its
+    residual sum of squares and its inverse normal matrix (checked against numpy)."""
+    rng = np.random.default_rng(5)
+    x = np.linspace(0.0, 1.0, 40)
+    y = 0.3 - 1.2 * x + 0.8 * x ** 2 + 0.05 * rng.standard_normal(40)
+    wt = rng.uniform(0.5, 2.0, 40)
+    Z = np.c_[np.vander(x, 4, increasing=True), y]
+    G = ((Z.T * wt) @ Z).tolist()
+    L, z, n_ok = de._nested_cholesky(G, 4)
+    assert n_ok == 4
+    for d in range(2, 5):
+        Xd = Z[:, :d]
+        M = (Xd.T * wt) @ Xd
+        c_ref = np.linalg.solve(M, (Xd.T * wt) @ y)
+        np.testing.assert_allclose(de._back_solve(L, z, d), c_ref, rtol=1e-9, atol=1e-12)
+        rss_ref = float(wt @ (y - Xd @ c_ref) ** 2)
+        assert abs((G[4][4] - sum(q * q for q in z[:d])) - rss_ref) < 1e-9 * G[4][4]
+        np.testing.assert_allclose(de._inverse_from_cholesky(L, d), np.linalg.inv(M),
+                                   rtol=1e-8, atol=1e-10)
+    # rank-deficient: two identical columns -> only the first pivots are usable
+    Gs = [[1.0, 1.0, 0.5], [1.0, 1.0, 0.5], [0.5, 0.5, 1.0]]
+    assert de._nested_cholesky(Gs, 2)[2] == 1
+
+
+def test_grouped_pieces_equal_separate_calls():
+    """Lateral pieces and the central film fitted in one sampling pass (groups) give exactly
+    the fits of separate calls (to round-off: numpy's reductions may sum in a different order
+    on differently laid-out arrays)."""
+    truth, fr, c, app = _setup(_straight(), [0.5, 0.52], width_px=400)
+    d = de.detect_frame(fr[0], c, app)
+    assert d.phase == "post"
+    V = d.vertices
+    r, x0, y0 = de.ridge_image(fr[1], app)
+    specs = []
+    for k in range(4):
+        f = d.branches[k]
+        a_v, _ = f.local(V[(0, 0, 1, 1)[k]])
+        specs.append((f.origin, f.t, tuple(f.coef), app.a_min + a_v, app.a_min + a_v + 30.0,
+                      (V[1 - (0, 0, 1, 1)[k]], app.a_min), True))
+    Lp = float(np.linalg.norm(V[1] - V[0]))
+    da = max(1.0, (Lp - 2 * app.a_min) / 60.0)
+    cspec = (V[0], (V[1] - V[0]) / Lp, (0.0, 0.0, 0.0), app.a_min, Lp - app.a_min, None, False)
+    band = 0.5 * app.width_px + 5.0
+    sep = de._fit_pieces(r, x0, y0, specs, band, app)
+    sep_c = de._fit_pieces(r, x0, y0, [cspec], band, app, da=da)[0]
+    both = de._fit_pieces(r, x0, y0, specs + [cspec + (da,)], band, app,
+                          groups=(0, 0, 0, 0, 1))
+    for a, b in zip(sep + [sep_c], both, strict=True):
+        assert a is not None and b is not None
+        assert a.n_bins == b.n_bins
+        np.testing.assert_allclose(a.coef, b.coef, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(a.cov, b.cov, rtol=1e-12, atol=1e-20)
+        np.testing.assert_allclose([a.width_px, a.amplitude], [b.width_px, b.amplitude],
+                                   rtol=1e-12)
