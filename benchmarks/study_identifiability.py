@@ -208,6 +208,7 @@ def monte_carlo(case: str, sur, n_mc: int, sigma: float, per_T: float, window_T:
     crit = units.PAPER_TABLE_I[case]["criterion"]
     est = {"joint": [], "paper": []}
     fails = {"joint": 0, "paper": 0}
+    messages: dict = {"joint": [], "paper": []}
     for _ in range(n_mc):
         tab = noisy_table((t_sim, y_sim), {"T_lambda_s": T}, sigma, per_T, window_T, rng,
                           lf * tr["d1"], float(rng.uniform(0, 1)))
@@ -217,6 +218,7 @@ def monte_carlo(case: str, sur, n_mc: int, sigma: float, per_T: float, window_T:
                        conf=False, surrogate=sur, cache_dir=cache_dir, start=START)
             if not r.success:
                 fails[method] += 1
+                messages[method].append(r.message[:300])
                 continue
             est[method].append({
                 "lambda": r.derived.loc["lambda", "value"],
@@ -228,7 +230,7 @@ def monte_carlo(case: str, sur, n_mc: int, sigma: float, per_T: float, window_T:
                 "mu": r.derived.loc["mu", "value"], "mu_se": r.derived.loc["mu", "stderr"]})
             progress.update(1)
     out = {"n_mc": n_mc, "sigma": sigma, "per_T": per_T, "window_T": window_T,
-           "fails": fails, "truth": {"lambda": tr["lam"], **theta,
+           "fails": fails, "fail_messages": messages, "truth": {"lambda": tr["lam"], **theta,
                                      "mu": tr["lam"] * tr["mu_hat"]}}
     for method, rows in est.items():
         if not rows:
@@ -422,7 +424,9 @@ def build_page(res: dict) -> str:
         lin = res["linear_mc"][case]
         for method in ("joint", "paper"):
             if method not in m:
-                L.append(f"| {case}-like | {method} | 0 ({m['fails'][method]}) | — |||||||")
+                why = "; ".join(sorted(set(m.get("fail_messages", {}).get(method, []))))
+                L.append(f"| {case}-like | {method} | 0 ({m['fails'][method]}) | every fit "
+                         f"failed: {why[:300].replace('|', '/')} |||||||")
                 continue
             n_ok = len(m[f"{method}_estimates"])
             for q in ("lambda", "mu_hat", "E_hat", "mu"):
