@@ -431,11 +431,17 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
         pts = c + dirs[rows] * re[:, None]
         keep = np.ones(len(pts), bool)
         for _ in range(3):
+            # algebraic circle fit |p - cc|^2 = rr^2, least squares in coordinates centred on
+            # the points' mean (well-conditioned 3x3 normal equations)
             q = pts[keep]
-            A = np.c_[2 * q, np.ones(len(q))]
-            sol, *_ = np.linalg.lstsq(A, (q ** 2).sum(axis=1), rcond=None)
-            cc = sol[:2]
-            rr = math.sqrt(max(sol[2] + cc @ cc, 0.0))
+            qm = q.mean(axis=0)
+            qc = q - qm
+            A = np.empty((len(q), 3))
+            A[:, :2] = 2.0 * qc
+            A[:, 2] = 1.0
+            sol = np.linalg.solve(A.T @ A, A.T @ (qc * qc).sum(axis=1))
+            cc = sol[:2] + qm
+            rr = math.sqrt(max(sol[2] + sol[:2] @ sol[:2], 0.0))
             res = np.hypot(*(pts - cc).T) - rr
             mad = 1.4826 * float(np.median(np.abs(res[keep]))) + 1e-3
             new = np.abs(res) < 3 * mad

@@ -252,11 +252,16 @@ def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     h, w = img.shape
     x = np.clip(x, 0, w - 1.001)
     y = np.clip(y, 0, h - 1.001)
-    x0 = np.floor(x).astype(int)
-    y0 = np.floor(y).astype(int)
-    fx, fy = x - x0, y - y0
-    return (img[y0, x0] * (1 - fx) * (1 - fy) + img[y0, x0 + 1] * fx * (1 - fy)
-            + img[y0 + 1, x0] * (1 - fx) * fy + img[y0 + 1, x0 + 1] * fx * fy)
+    xf = np.floor(x)
+    yf = np.floor(y)
+    fx, fy = x - xf, y - yf
+    i = yf.astype(np.intp) * w + xf.astype(np.intp)
+    flat = img.ravel()
+    a, b = flat[i], flat[i + 1]
+    c, d = flat[i + w], flat[i + w + 1]
+    f8 = np.float64
+    top = a + fx * np.subtract(b, a, dtype=f8)
+    return top + fy * ((c + fx * np.subtract(d, c, dtype=f8)) - top)
 
 
 # --------------------------------------------------------------------------- appearance
