@@ -547,11 +547,12 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0, groups=N
     else:
         lo = np.empty((K, n_a), int)
         hi = np.empty((K, n_a), int)
-        for k in range(K):
-            ng = max(n_k[q] for q in range(K) if grp[q] == grp[k])
+        for g in set(grp):
+            rows = [k for k in range(K) if grp[k] == g]
+            ng = max(n_k[k] for k in rows)
             kk = min(2, (ng - 1) // 2)
-            lo[k] = np.clip(ii - kk, 0, ng)
-            hi[k] = np.clip(ii + kk + 1, 0, ng)
+            lo[rows] = np.minimum(np.maximum(ii - kk, 0), ng)
+            hi[rows] = np.minimum(ii + kk + 1, ng)
         kx = np.arange(K)[:, None]
         vs = (cs[kx, hi] - cs[kx, lo]) / np.maximum(hi - lo, 1)[:, :, None]
     hw = 0.5 * app.width_px + 1.5
