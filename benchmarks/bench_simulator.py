@@ -42,8 +42,11 @@ def _time(fn, repeat: int):
 
 
 def _t80(args):
+    """t80 of one sweep point and the CPU seconds it took (in whichever process ran it)."""
     m, E = args
-    return sim.simulate("vfst", sim.Params(E_hat=E, mu_hat=m)).time_to_fraction(0.8)
+    c0 = time.process_time()
+    t80 = sim.simulate("vfst", sim.Params(E_hat=E, mu_hat=m)).time_to_fraction(0.8)
+    return t80, time.process_time() - c0
 
 
 def _rhs_cost(model: str, repeat: int = 2000) -> tuple[float, int]:
@@ -101,9 +104,12 @@ def timings(repeat: int, sweep: bool, jobs: int = 1) -> None:
             with ProcessPoolExecutor(jobs) as ex:
                 return list(ex.map(_t80, grid, chunksize=5))
 
-        w, c, t80s = _time(run_sweep, 1)
-        print(f"vfst 10 x 10 sweep ({jobs} process(es)): wall {w:.1f} s, cpu of this process "
-              f"{c:.1f} s; t80 range {min(t80s):.3f} .. {max(t80s):.3f}")
+        w, c, res = _time(run_sweep, 1)
+        t80s = [r[0] for r in res]
+        cpus = [r[1] for r in res]
+        print(f"vfst 10 x 10 sweep ({jobs} process(es)): wall {w:.1f} s, CPU summed over the "
+              f"runs {sum(cpus):.1f} s (median {statistics.median(cpus):.3f} s, max "
+              f"{max(cpus):.3f} s per run); t80 range {min(t80s):.3f} .. {max(t80s):.3f}")
     print(f"load average after: {os.getloadavg()}")
 
 

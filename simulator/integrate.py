@@ -42,9 +42,13 @@ BDF_STAGES: int | None = 200
 #: (max speed < eq_tol) sees multiplied by the spectral radius.
 BDF_RTOL = 0.01
 BDF_ATOL = 0.01
-#: Give up BDF (until the next topology change) when, after a few steps, it costs more
-#: right-hand-side evaluations per unit time than this multiple of the last RKC step.
+#: Give up BDF (until the next topology change) when, after 8 steps, it costs more
+#: right-hand-side evaluations per unit time than this multiple of the last RKC step, more
+#: than ``BDF_CALLS`` evaluations per step on average (Jacobians recomputed nearly every step:
+#: Newton trouble), or after ``BDF_MAX_STEPS`` steps without reaching equilibrium.
 BDF_COST = 1.0
+BDF_CALLS = 12.0
+BDF_MAX_STEPS = 150
 SAFETY_BUMP = 1.5
 INF_BUMP = 2.0
 
@@ -213,7 +217,7 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
     n_total0 = float(np.sum(y[dyn.coord:]))
     since = 0
     rho_base, rho_step = None, 0
-    bdf, want_bdf, counter = None, False, [0]
+    bdf, want_bdf, bdf_banned, counter = None, False, False, [0]
     bdf_t0 = rkc_rate = 0.0
     bdf_rhs0 = bdf_step0 = 0
     while True:
@@ -251,6 +255,12 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
             dt_step = bdf.t - t
             t = target if last else float(bdf.t)
             y = np.array(bdf.y)
+            # The Newton iterations with a finite-difference Jacobian conserve the molecules
+            # only to ~1e-9 over a long BDF phase: project the reported state back onto the
+            # conserved total (a relative change far below the BDF tolerance).
+            n_now = float(np.sum(y[dyn.coord:]))
+            if n_now > 0:
+                y[dyn.coord:] *= n_total0 / n_now
             f0 = dyn.rhs(y)
             log.n_rhs += 1
             log.n_steps += 1
@@ -258,9 +268,11 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
             dt = max(float(bdf.step_size or dt_step), dt_step)
             if last:  # the next interval (after a snapshot) needs a new solver
                 bdf = None
-            elif (log.n_steps - bdf_step0 >= 8
-                  and log.n_rhs - bdf_rhs0 > BDF_COST * rkc_rate * (t - bdf_t0)):
-                bdf, want_bdf = None, False
+            else:
+                k, calls = log.n_steps - bdf_step0, log.n_rhs - bdf_rhs0
+                if k >= 8 and (calls > BDF_COST * rkc_rate * (t - bdf_t0)
+                               or calls > BDF_CALLS * k) or k >= BDF_MAX_STEPS:
+                    bdf, want_bdf, bdf_banned = None, False, True
         else:
             if rho_base is None or log.n_steps - rho_step >= 10:
                 rho_base, rho_step = dyn.spectral_radius_bound(y), log.n_steps
@@ -310,7 +322,7 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
             fac = min(10.0, max(0.2, 0.8 * err ** (-1.0 / 3.0))) if err > 0 else 10.0
             if not last or dt_step >= dt:
                 dt = dt_step * fac
-            if BDF_STAGES is not None and s >= BDF_STAGES:
+            if BDF_STAGES is not None and s >= BDF_STAGES and not bdf_banned:
                 want_bdf, rkc_rate = True, (s + 1) / dt_step
         check_state(t, y, dyn)
         sp = float(np.max(np.abs(f0[:dyn.coord]))) if dyn.coord else 0.0
@@ -341,7 +353,7 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
                 log.events["merge"].extend([t] * nm)
                 changed = True
             if changed:
-                bdf, want_bdf = None, False
+                bdf, want_bdf, bdf_banned = None, False, False
                 rho_base = None
                 since = log.n_steps
                 dt *= AFTER_REMESH
