@@ -99,3 +99,17 @@ def test_rhs_returns_fresh_arrays():
     a0 = a.copy()
     d.rhs(y + 1e-3)
     assert np.array_equal(a, a0)
+
+
+def test_bdf_given_up_falls_back_to_rkc_and_conserves(monkeypatch):
+    """Force the guard (at most 3 BDF steps per topology): RKC must take over, reach the same
+    equilibrium and keep the molecules to round-off (the BDF states are projected)."""
+    monkeypatch.setattr(integ, "BDF_MAX_STEPS", 3)
+    p = sim.Params(E_hat=0.1, mu_hat=1.0, seg_length=0.04)
+    out = _device_run("vfst", p)
+    assert out.reached_equilibrium
+    assert 0 < out.log.n_bdf_steps
+    tot = np.array([r[0] for r in out.rows])
+    assert np.max(np.abs(tot / tot[0] - 1)) < 1e-12
+    l1 = out.rows[-1][1][0]
+    assert abs(l1 - (3 ** 0.5 - 1 / 3 ** 0.5)) < 1e-4
