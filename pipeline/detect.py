@@ -287,8 +287,8 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     best = None
     for dark in (True, False):
         r = _hat(img, dark, 15, 0.0)
-        med = float(np.median(r))
-        noise = max(1.4826 * float(np.median(np.abs(r - med))), floor)
+        med, mad = _median_mad(r)
+        noise = max(1.4826 * mad, floor)
         score = _polarity_score(r, calibration, med, noise)
         if best is None or score > best[0]:
             best = (score, dark, r, med, noise)
@@ -302,19 +302,25 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     pre_sigma = 1.0 if (amp - med) < 8.0 * noise else 0.0
     if pre_sigma:
         r = _hat(img, dark, 15, pre_sigma)
-        med = float(np.median(r))
-        noise = max(1.4826 * float(np.median(np.abs(r - med))), floor)
+        med, mad = _median_mad(r)
+        noise = max(1.4826 * mad, floor)
         width, amp = _measure_width(r, calibration, med + 4.0 * noise)
         if not math.isfinite(width):
             width, amp = 2.0, float(np.percentile(r, 99.9))
     width = float(np.clip(width, 0.8, 40.0))
     kernel = 2 * int(math.ceil(0.9 * width + 2.5)) + 1
     r2 = _hat(img, dark, kernel, pre_sigma)
-    med2 = float(np.median(r2))
-    noise2 = max(1.4826 * float(np.median(np.abs(r2 - med2))), floor)
+    med2, mad2 = _median_mad(r2)
+    noise2 = max(1.4826 * mad2, floor)
     thr2 = med2 + max(4.0 * noise2, 0.15 * (amp - med2))
     return Appearance(dark_films=dark, width_px=width, kernel=kernel, threshold=thr2,
                       noise=noise2, amplitude=amp, pre_sigma=pre_sigma, base=med2)
+
+
+def _median_mad(r: np.ndarray) -> tuple[float, float]:
+    """``(median(r), median(|r - median(r)|))``."""
+    med = float(np.median(r))
+    return med, float(np.median(np.abs(r - med)))
 
 
 def _pin_circle(cal, k, r, n=360):
@@ -365,45 +371,53 @@ def _measure_width(r, cal, thr):
 def _trace(r, start, d0, thr, *, step, half, max_len, stop_pts=()):
     """Follow a ridge from ``start`` along ``d0``; returns (n, 2) points."""
     h, w = r.shape
-    p = np.asarray(start, float)
-    d = np.asarray(d0, float) / np.linalg.norm(d0)
+    px, py = float(start[0]), float(start[1])
+    nd = math.hypot(float(d0[0]), float(d0[1]))
+    dx, dy = float(d0[0]) / nd, float(d0[1]) / nd
     offs = np.linspace(-half, half, int(4 * half) + 1)
-    pts = [p.copy()]
+    offl = offs.tolist()
+    gauss = np.exp(-0.5 * (offs / half) ** 2)
+    nv = len(offl)
+    pts = [(px, py)]
     miss = 0
     L = 0.0
     while L < max_len:
-        q = p + step * d
-        if not (1 <= q[0] < w - 2 and 1 <= q[1] < h - 2):
+        qx, qy = px + step * dx, py + step * dy
+        if not (1 <= qx < w - 2 and 1 <= qy < h - 2):
             break
-        nrm = np.array([-d[1], d[0]])
-        v = _bilinear(r, q[0] + offs * nrm[0], q[1] + offs * nrm[1]) - thr
-        v = np.clip(v, 0, None)
-        sv = float(v.sum())
-        if sv <= 0:
+        nx, ny = -dy, dx
+        v = _bilinear(r, qx + offs * nx, qy + offs * ny) - thr
+        np.maximum(v, 0.0, out=v)
+        if not float(v.sum()) > 0:
             miss += 1
             if miss > 2:
                 break
-            p = q
+            px, py = qx, qy
             L += step
             continue
         miss = 0
         # centroid of the peak nearest the prediction (avoid jumping to a neighbour film)
-        j = int(np.argmax(v * np.exp(-0.5 * (offs / half) ** 2)))
+        j = int(np.argmax(v * gauss))
+        vl = v.tolist()
         lo, hi = j, j
-        while lo > 0 and v[lo - 1] > 0:
+        while lo > 0 and vl[lo - 1] > 0:
             lo -= 1
-        while hi < len(v) - 1 and v[hi + 1] > 0:
+        while hi < nv - 1 and vl[hi + 1] > 0:
             hi += 1
-        vv, oo = v[lo:hi + 1], offs[lo:hi + 1]
-        c = float((vv * oo).sum() / vv.sum())
-        q = q + c * nrm
-        dn = q - p
-        dn /= np.linalg.norm(dn)
-        d = 0.5 * d + 0.5 * dn
-        d /= np.linalg.norm(d)
-        p = q
+        sw = swo = 0.0
+        for i in range(lo, hi + 1):
+            sw += vl[i]
+            swo += vl[i] * offl[i]
+        c = swo / sw
+        qx, qy = qx + c * nx, qy + c * ny
+        ex, ey = qx - px, qy - py
+        ne = math.hypot(ex, ey)
+        dx, dy = 0.5 * dx + 0.5 * ex / ne, 0.5 * dy + 0.5 * ey / ne
+        nd = math.hypot(dx, dy)
+        dx, dy = dx / nd, dy / nd
+        px, py = qx, qy
         L += step
-        pts.append(p.copy())
+        pts.append((px, py))
     return np.array(pts)
 
 
@@ -893,13 +907,16 @@ def _init_prior(frame, cal, app, ex):
     return _Prior(phase, V, tang, np.zeros(4), max(4.0 * wg + 4.0, 8.0))
 
 
-def _window(app, cal, k, v, t, shape):
+def _window(app, cal, k, v, t, shape, has_pins=None):
     a_lo = app.a_min
     # longer pieces on noisy footage (more rows to average; the F-test adds the cubic term)
     a_hi = a_lo + (max(60.0, 22.0 * app.width_px) if app.pre_sigma > 0
                    else max(40.0, 15.0 * app.width_px))
-    if cal is not None and cal.has_pins:
-        L = float(np.linalg.norm(cal.pins_px[k] - v))
+    if has_pins is None:
+        has_pins = cal is not None and cal.has_pins
+    if has_pins:
+        pk = cal.pins_px[k]
+        L = math.hypot(float(pk[0]) - float(v[0]), float(pk[1]) - float(v[1]))
         rp = cal.pin_radius_px if math.isfinite(cal.pin_radius_px) else 0.0
         a_hi = min(a_hi, 0.6 * L, L - rp - 3.0 * app.width_px - 2.0)
     return a_lo, a_hi
@@ -986,6 +1003,7 @@ def _device_ex(cal) -> np.ndarray:
 
 def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
     h, w = frame.shape[:2]
+    hp = cal is not None and cal.has_pins
     V = pr.vertices.copy()
     tang = pr.tangents.copy()
     curv = pr.curv.copy()
@@ -995,7 +1013,7 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
     pts = [V[0], V[1]]
     for k in range(4):
         v = V[(_POST_V if phase == "post" else _PRE_V)[k]]
-        _, a_hi = _window(app, cal, k, v, tang[k], frame.shape)
+        _, a_hi = _window(app, cal, k, v, tang[k], frame.shape, hp)
         pts.append(v + tang[k] * (a_hi + tol))
     P = np.array(pts)
     # generous margin: the films may have turned since the prediction
@@ -1023,7 +1041,7 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         for k in range(4):
             v = V[vidx[k]].copy()
             other = V[1 - vidx[k]].copy()
-            a_lo, a_hi = _window(app, cal, k, v, tang[k], frame.shape)
+            a_lo, a_hi = _window(app, cal, k, v, tang[k], frame.shape, hp)
             if wide or fits[k] is None:
                 pred = (0.0, 0.0, curv[k])
                 o, t = v, tang[k].copy()
