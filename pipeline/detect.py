@@ -592,19 +592,23 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0, groups=N
     base_row = np.where(outer, vs, 0.0).sum(axis=2) / np.maximum(n_out, 1)
     vv = v - base_row[:, :, None]
     np.maximum(vv, 0.0, out=vv)
-    m = mj.astype(float)
-    Bo2 = Bo * Bo
+    # mean shift in float32 (the samples are float32; sums of ~30 terms: ~1e-6 px)
+    f4 = np.float32
+    Bo4 = Bo.astype(f4)
+    m = mj.astype(f4)
     for _ in range(3):
-        om = np.abs(Bo[None, None, :] - m[:, :, None])
-        np.subtract(hw + 0.5, om, out=om)
-        np.clip(om, 0.0, 1.0, out=om)
+        om = np.abs(Bo4[None, None, :] - m[:, :, None])
+        np.subtract(f4(hw + 0.5), om, out=om)
+        np.clip(om, f4(0.0), f4(1.0), out=om)
         wts = om * vv
         W = wts.sum(axis=2)
         pos = W > 0
-        Wd = np.where(pos, W, 1.0)
-        m = np.where(pos, (wts @ Bo) / Wd, m)
-    cen = m
-    var = (wts @ Bo2) / Wd - cen * cen
+        Wd = np.where(pos, W, f4(1.0))
+        m = np.where(pos, (wts @ Bo4) / Wd, m)
+    W = W.astype(float)
+    Wd = Wd.astype(float)
+    cen = m.astype(float)
+    var = (wts @ (Bo * Bo)) / Wd - cen * cen
     ok = good & (W > 0.25 * thr)
     n_good = good.sum(axis=1)
     n_use = usable.sum(axis=1)
