@@ -31,6 +31,7 @@ Image coordinates: x right, y down, pixel centres at integers.
 
 from __future__ import annotations
 
+import functools
 import math
 import statistics
 from dataclasses import dataclass, field
@@ -214,10 +215,21 @@ class Detection:
 
 
 # --------------------------------------------------------------------------- ridge image
+@functools.lru_cache(maxsize=16)
+def _rect_kernel(kernel: int) -> np.ndarray:
+    """Square structuring element (cached: ``cv2.getStructuringElement`` costs ~0.1-0.4 ms
+    per call, as much as the hat transform of a region of interest)."""
+    import cv2
+
+    k = cv2.getStructuringElement(cv2.MORPH_RECT, (kernel, kernel))
+    k.setflags(write=False)
+    return k
+
+
 def _hat(img: np.ndarray, app_dark: bool, kernel: int, pre_sigma: float) -> np.ndarray:
     import cv2
 
-    ker = cv2.getStructuringElement(cv2.MORPH_RECT, (kernel, kernel))
+    ker = _rect_kernel(int(kernel))
     op = cv2.MORPH_BLACKHAT if app_dark else cv2.MORPH_TOPHAT
     if pre_sigma <= 0 and img.dtype in (np.uint8, np.uint16):
         # integer frames: min/max filters and the hat difference (closing >= img >= opening)
@@ -250,8 +262,8 @@ def ridge_image(frame: np.ndarray, app: Appearance, roi=None) -> tuple[np.ndarra
 
 def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     h, w = img.shape
-    x = np.clip(x, 0, w - 1.001)
-    y = np.clip(y, 0, h - 1.001)
+    x = np.minimum(np.maximum(x, 0), w - 1.001)
+    y = np.minimum(np.maximum(y, 0), h - 1.001)
     xf = np.floor(x)
     yf = np.floor(y)
     fx, fy = x - xf, y - yf
