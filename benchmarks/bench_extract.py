@@ -9,8 +9,10 @@ For each case a video is rendered by :mod:`pipeline.synthetic` (not timed), then
 
 Throughput: on the 640x480 videos, plain ``cv2.VideoCapture`` decoding of the same file is timed
 against the full extraction (median of 3 alternated runs), as wall-clock and as process CPU
-time (the CPU ratio is the robust figure on a shared machine). The issue's targets: RMS <= 0.3 px
-and <= 0.5 % of final l1, no frame off by > 1.5 px, T1 within +-1 frame, throughput >= 50 %.
+time (the CPU ratio is the robust figure on a shared machine; process CPU time includes the
+decoding thread). The 1-minute load average is printed with every case. The issue's targets:
+RMS <= 0.3 px and <= 0.5 % of final l1, no frame off by > 1.5 px, T1 within +-1 frame,
+throughput >= 50 %.
 
 Usage: ``.venv/bin/python benchmarks/bench_extract.py [--quick]``.
 """
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import statistics
 import sys
 import tempfile
@@ -118,7 +121,8 @@ def main(argv) -> int:
             path = render(tmp, name, c)
             wall, cpu, res = timed_extract(path)
             r = {"case": name, **score(path, res), "extract_ms_per_frame":
-                 1e3 * wall / len(res.table)}
+                 1e3 * wall / len(res.table), "extract_cpu_ms_per_frame":
+                 1e3 * cpu / len(res.table)}
             if c["width_px"] == 640:
                 dw, dc, ew, ec = [], [], [], []
                 for _ in range(3):
@@ -129,9 +133,12 @@ def main(argv) -> int:
                     ew.append(a)
                     ec.append(b)
                 r["decode_ms_per_frame"] = 1e3 * statistics.median(dw) / n
+                r["decode_cpu_ms_per_frame"] = 1e3 * statistics.median(dc) / n
                 r["extract_ms_per_frame"] = 1e3 * statistics.median(ew) / n
+                r["extract_cpu_ms_per_frame"] = 1e3 * statistics.median(ec) / n
                 r["throughput_wall"] = statistics.median(dw) / statistics.median(ew)
                 r["throughput_cpu"] = statistics.median(dc) / statistics.median(ec)
+            r["load_avg_1min"] = os.getloadavg()[0]
             rows.append(r)
             print(json.dumps(r), flush=True)
         for extra in (ROOT / "data" / "sds" / "sds_synthetic.avi",
@@ -139,20 +146,24 @@ def main(argv) -> int:
             if extra.exists() and not quick:
                 wall, cpu, res = timed_extract(extra)
                 r = {"case": f"bundled vfst {extra.name}", **score(extra, res),
-                     "extract_ms_per_frame": 1e3 * wall / len(res.table)}
+                     "extract_ms_per_frame": 1e3 * wall / len(res.table),
+                     "extract_cpu_ms_per_frame": 1e3 * cpu / len(res.table),
+                     "load_avg_1min": os.getloadavg()[0]}
                 rows.append(r)
                 print(json.dumps(r), flush=True)
     print("\n| case | post-T1 frames ok | RMS px | max px | RMS % final | T1 frame err | "
-          "sub-frame err | extract ms/frame | decode ms/frame | throughput wall / CPU |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "sub-frame err | extract ms/frame wall / CPU | decode ms/frame wall / CPU | "
+          "throughput wall / CPU | load avg |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         thr = (f"{r['throughput_wall']:.2f} / {r['throughput_cpu']:.2f}"
                if "throughput_wall" in r else "")
-        dec = f"{r['decode_ms_per_frame']:.2f}" if "decode_ms_per_frame" in r else ""
+        dec = (f"{r['decode_ms_per_frame']:.2f} / {r['decode_cpu_ms_per_frame']:.2f}"
+               if "decode_ms_per_frame" in r else "")
         print(f"| {r['case']} | {r['n_ok']}/{r['n_post']} | {r['rms_px']:.3f} | "
               f"{r['max_px']:.3f} | {r['rms_pct']:.3f} | {r['t1_err_frames']:+d} | "
-              f"{r['t1_sub_err_frames']:+.2f} | {r['extract_ms_per_frame']:.2f} | {dec} | "
-              f"{thr} |")
+              f"{r['t1_sub_err_frames']:+.2f} | {r['extract_ms_per_frame']:.2f} / "
+              f"{r['extract_cpu_ms_per_frame']:.2f} | {dec} | {thr} | {r['load_avg_1min']:.1f} |")
     return 0
 
 
