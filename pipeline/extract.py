@@ -68,7 +68,7 @@ class ExtractionResult:
 def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float = 0.04,
             t1_frame: int | None = None, progress: bool = False, fixed_side: str = "left",
             device_frame: str = "auto", start: int = 0, stop: int | None = None,
-            keep_detections: bool = True) -> ExtractionResult:
+            keep_detections: bool = True, opencv_threads: int | None = 1) -> ExtractionResult:
     r"""Extract l1(t) from a video or frame folder.
 
     Parameters
@@ -92,6 +92,14 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
         Image -> device map from the pins.
     start, stop : int
         Frame range to process.
+    keep_detections : bool
+        Keep the per-frame :class:`~pipeline.detect.Detection` objects (for overlays).
+    opencv_threads : int or None
+        OpenCV worker threads while extracting (``cv2.setNumThreads``; the previous setting is
+        restored on return). Default 1: the per-frame OpenCV calls work on small regions,
+        where OpenCV's thread pool costs more CPU time than it saves (measured ~0.9 ms per
+        frame); decoding still runs in its own thread. None leaves OpenCV's setting alone.
+        The setting is process-wide while it lasts.
 
     Returns
     -------
@@ -103,6 +111,22 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
         Unreadable input, unknown frame rate, pins not found, no T1 found.
     """
 
+    import cv2
+
+    cv_threads0 = cv2.getNumThreads()
+    if opencv_threads is not None:
+        cv2.setNumThreads(int(opencv_threads))
+    try:
+        return _extract(frames, calibration, fps=fps, d1_m=d1_m, t1_frame=t1_frame,
+                        progress=progress, fixed_side=fixed_side, device_frame=device_frame,
+                        start=start, stop=stop, keep_detections=keep_detections)
+    finally:
+        if opencv_threads is not None:
+            cv2.setNumThreads(cv_threads0)
+
+
+def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, device_frame,
+             start, stop, keep_detections) -> ExtractionResult:
     from . import __version__
     from .calibrate import calibrate_frame, calibration_from_pins, track_pins
     from .detect import estimate_appearance

@@ -138,3 +138,23 @@ def test_small_pins_fast_rod_are_refound():
     assert "pins_moved" in res.table["flags"].iloc[1]
     e = res.table.l1_px.to_numpy()[post] - truth.l1_px.to_numpy()[post]
     assert np.max(np.abs(e)) < 0.5
+
+
+def test_opencv_threads_do_not_change_the_result_and_are_restored(video):
+    """Single-threaded OpenCV (the default during extraction) gives exactly the table of the
+    multi-threaded one, and the caller's OpenCV setting is restored."""
+    import cv2
+
+    path, _ = video
+    n0 = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(2)
+        a = extract(path, keep_detections=False).table
+        assert cv2.getNumThreads() == 2
+        b = extract(path, keep_detections=False, opencv_threads=None).table
+        c = extract(path, keep_detections=False, opencv_threads=3).table
+        assert cv2.getNumThreads() == 2
+    finally:
+        cv2.setNumThreads(n0)
+    pd.testing.assert_frame_equal(a, b)
+    pd.testing.assert_frame_equal(a, c)
