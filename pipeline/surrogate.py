@@ -24,13 +24,29 @@ tolerance there) and reported in ``docs/fitting.md``.
 Nodes are computed on first use and kept in memory (per process, shared by every surrogate of
 the same model, geometry and options) and, with ``cache_dir``, on disk through
 :mod:`pipeline.sweepcache`, so a second fit at the same ``w`` runs no simulation.
+
+Node store
+----------
+Besides the full simulation results of the sweep cache, each node's reduced curve (a
+:class:`NodeCurve`, ~12 kB) is kept in a *node store*: ``<cache_dir>/nodes/<store id>/<k>.npz``,
+where the store id hashes everything that determines the curve (model, geometry, simulator
+options, ``q``, spacing, the reduced-time grid and the simulator's code version, see
+:func:`pipeline.sweepcache.code_version`). Read-only stores listed in :data:`NODE_STORE_DIRS`
+are searched too: the repository ships ``data/surrogate-nodes/`` with the nodes that the
+bundled examples' fits use (made by ``data/make_surrogate_nodes.py``), so ``make demo`` on a
+fresh machine runs few simulations. A store is used only if its code version is the running
+simulator's; ``tests/pipeline/test_surrogate_store.py`` re-simulates shipped nodes directly and
+checks they agree.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -61,6 +77,9 @@ DEFAULT_SPACING: dict[str, float] = {
 RUN_OPTIONS = ("eq_tol", "t_max")
 
 _MEMORY: dict[tuple, NodeCurve] = {}
+
+#: Read-only node stores searched after ``<cache_dir>/nodes`` (see the module docstring).
+NODE_STORE_DIRS: list[Path] = [Path(__file__).resolve().parents[1] / "data" / "surrogate-nodes"]
 
 
 def _default_s_grid() -> np.ndarray:
@@ -265,6 +284,92 @@ class CurveSurrogate:
                 self.q, round(self.spacing, 12), self.names,
                 None if self._runner is None else id(self._runner), k)
 
+    def store_meta(self) -> dict | None:
+        """What determines every node curve of this surrogate (None with an injected runner)."""
+        if self._runner is not None:
+            return None
+        from .sweepcache import code_version
+
+        g = self.geometry
+        return {
+            "format": 1, "model": self.model,
+            "pins": [float(x) for x in np.round(g.pins, 12).ravel()],
+            "l0": round(float(g.l0), 12),
+            "base_params": {k: v for k, v in sorted(self.base_params.items())},
+            "run_options": {k: v for k, v in sorted(self.run_options.items())},
+            "q": self.q, "spacing": round(self.spacing, 12), "names": list(self.names),
+            "s_grid": hashlib.sha256(np.ascontiguousarray(S_GRID).tobytes()).hexdigest()[:16],
+            "code": code_version(),
+        }
+
+    def store_id(self) -> str | None:
+        """Hash of :meth:`store_meta`: the folder name of this surrogate's node store."""
+        meta = self.store_meta()
+        if meta is None:
+            return None
+        text = json.dumps(meta, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+    @staticmethod
+    def _node_name(k: tuple) -> str:
+        return ("_".join(str(int(x)) for x in k) or "node") + ".npz"
+
+    def _load_persisted(self, k: tuple) -> NodeCurve | None:
+        sid = self.store_id()
+        if sid is None:
+            return None
+        roots = ([Path(self.cache_dir) / "nodes"] if self.cache_dir else []) + list(NODE_STORE_DIRS)
+        for root in roots:
+            f = root / sid / self._node_name(k)
+            if not f.is_file():
+                continue
+            try:
+                with np.load(f) as z:
+                    y = np.array(z["y"], dtype=float)
+                    nc = NodeCurve(theta=tuple(float(v) for v in z["theta"]),
+                                   log_tq=float(z["log_tq"]), y=y,
+                                   l1_final=float(z["l1_final"]), y0=float(z["y0"]))
+            except (OSError, KeyError, ValueError):
+                continue  # unreadable entry: recompute
+            if y.shape != S_GRID.shape:
+                continue
+            y.setflags(write=False)
+            return nc
+        return None
+
+    def _persist(self, k: tuple, nc: NodeCurve) -> None:
+        sid = self.store_id()
+        if sid is None or not self.cache_dir:
+            return
+        from .atomic import atomic_path, write_text_atomic
+
+        folder = Path(self.cache_dir) / "nodes" / sid
+        folder.mkdir(parents=True, exist_ok=True)
+        meta = folder / "meta.json"
+        if not meta.is_file():
+            # the exact pins (repr) let a check re-simulate a node with the very same inputs
+            info = {**self.store_meta(),
+                    "pins_exact": [float(x) for x in self.geometry.pins.ravel()]}
+            write_text_atomic(meta, json.dumps(info, indent=1, default=str))
+        try:
+            with atomic_path(folder / self._node_name(k), suffix=".npz") as tmp:
+                np.savez(tmp, y=nc.y, theta=np.array(nc.theta, dtype=float),
+                         log_tq=nc.log_tq, l1_final=nc.l1_final, y0=nc.y0)
+        except OSError:
+            pass  # a read-only or full cache only costs a recomputation later
+
+    def _recall(self, k: tuple) -> NodeCurve | None:
+        """Node from memory or a node store (then remembered), else None."""
+        key = self._key(k)
+        hit = self._local.get(key) or _MEMORY.get(key)
+        if hit is None:
+            hit = self._load_persisted(k)
+            if hit is None:
+                return None
+            _MEMORY[key] = hit
+        self._local[key] = hit
+        return hit
+
     def node_theta(self, k: tuple[int, ...]) -> dict[str, float]:
         """Parameter values of node ``k`` (integer indices, one per shape parameter)."""
         return {n: math.exp(ki * self.spacing) for n, ki in zip(self.names, k, strict=True)}
@@ -322,8 +427,7 @@ class CurveSurrogate:
         import os
 
         todo = [tuple(int(x) for x in k) for k in nodes]
-        todo = [k for k in dict.fromkeys(todo)
-                if self._key(k) not in self._local and self._key(k) not in _MEMORY]
+        todo = [k for k in dict.fromkeys(todo) if self._recall(k) is None]
         n = (os.cpu_count() or 1) if n_workers is None else int(n_workers)
         # processes pay off only for slow simulations (DS runs in milliseconds); nodes are
         # otherwise computed lazily, in this process, when first used
@@ -360,15 +464,14 @@ class CurveSurrogate:
         key = self._key(k)
         self._local[key] = nc
         _MEMORY[key] = nc
+        self._persist(k, nc)
         return nc
 
     def node(self, k: tuple[int, ...]) -> NodeCurve:
         """The curve at node ``k`` (simulated on first use)."""
         k = tuple(int(x) for x in k)
-        key = self._key(k)
-        hit = self._local.get(key) or _MEMORY.get(key)
+        hit = self._recall(k)
         if hit is not None:
-            self._local[key] = hit
             return hit
         theta = self.node_theta(k)
         res, cached, secs = self._simulate_many([theta])[0]
