@@ -241,10 +241,16 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
             log.n_rhs += counter[0] - c0
         if bdf is not None:
             n_before = counter[0]
-            with np.errstate(all="ignore"):  # a failed trial is handled below
-                bdf.step()
+            try:
+                with np.errstate(all="ignore"):  # a failed trial is handled below
+                    bdf.step()
+                failed = bdf.status == "failed" or not np.all(np.isfinite(bdf.y))
+            except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError):
+                # e.g. SuperLU "Factor is exactly singular" on a nearly singular Newton
+                # matrix (seen at mu_hat = 0.0625, E_hat = 1.59): treat as a failed step
+                failed = True
             log.n_rhs += counter[0] - n_before
-            if bdf.status == "failed" or not np.all(np.isfinite(bdf.y)):
+            if failed:
                 # back to RKC from the last accepted state
                 log.n_rejected += 1
                 log.rejections.append((t, bdf.step_size, 0, np.inf, log.n_steps - since))
