@@ -12,8 +12,9 @@ A store is only used while its ``meta.json`` code version equals the running sim
 nodes are recomputed until this script is run again; ``tests/pipeline/test_surrogate_store.py``
 fails in that case and re-simulates shipped nodes to check them against direct runs.
 
-Usage: ``.venv/bin/python data/make_surrogate_nodes.py [--cache-dir DIR]`` (``--cache-dir`` may
-point at an existing sweep cache to reuse its simulations; they are keyed by code version too).
+Usage: ``.venv/bin/python data/make_surrogate_nodes.py [--cache-dir .foamt1-cache]``
+(``--cache-dir``: a sweep cache to reuse and keep warm; its simulations are keyed by code
+version too).
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ HERE = Path(__file__).resolve().parent
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cache-dir", default=None,
-                    help="sweep cache to reuse (its nodes/ folder is ignored and rebuilt)")
+                    help="sweep cache to use and keep (its nodes/ folder is rebuilt); default: "
+                    "a temporary one")
     args = ap.parse_args(argv)
     from pipeline import surrogate
     from pipeline.cli import main as cli
@@ -38,17 +40,18 @@ def main(argv: list[str] | None = None) -> int:
     surrogate.NODE_STORE_DIRS.clear()  # build from the simulations, not from the old store
 
     with tempfile.TemporaryDirectory() as tmp:
-        cache = Path(tmp) / "cache"
-        if args.cache_dir:
-            shutil.copytree(args.cache_dir, cache, ignore=shutil.ignore_patterns("nodes"))
+        # the sweep cache (full simulations) is reused and kept warm; its nodes/ folder (reduced
+        # curves, cheap to rebuild from it) is emptied so that only the nodes used are shipped
+        cache = Path(args.cache_dir) if args.cache_dir else Path(tmp) / "cache"
+        shutil.rmtree(cache / "nodes", ignore_errors=True)
         rc = cli(["table1", "-o", str(Path(tmp) / "out"), "--cache-dir", str(cache)])
         if rc != 0:
             print("foamt1 table1 failed; data/surrogate-nodes left as it was", file=sys.stderr)
             return rc
-        target = HERE / "surrogate-nodes"
         if not (cache / "nodes").is_dir():
             print("no node was used; nothing to write", file=sys.stderr)
             return 1
+        target = HERE / "surrogate-nodes"
         new = Path(tmp) / "surrogate-nodes"
         shutil.copytree(cache / "nodes", new)
         if target.exists():
