@@ -20,6 +20,7 @@ def main(argv: list[str]) -> int:
     for name in names:
         path = here / (name if name.endswith(".py") else f"{name}.py")
         print(f"\n=== {path.stem} ===", flush=True)
+        sys.argv = [str(path)]  # each benchmark runs with its default options
         runpy.run_path(str(path), run_name="__main__")
     return 0
 
