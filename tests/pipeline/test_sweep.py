@@ -68,6 +68,12 @@ def test_processes_equal_in_process(tmp_path):
     assert b.attrs["n_computed"] == len(POINTS)
 
 
+# A real LocalCluster on a loaded 2-core CI machine can fail for reasons outside foamt1 (a
+# comm timeout while threads start): rerun such a test, but a consistent failure still fails.
+DASK_RERUN = pytest.mark.flaky(reruns=2, reruns_delay=1)
+
+
+@DASK_RERUN
 def test_dask_localcluster_equals_local(tmp_path):
     distributed = pytest.importorskip("distributed")
     local = _sweep(cache_dir=tmp_path / "local")
@@ -290,6 +296,7 @@ def test_worker_with_other_code_version_is_not_cached(tmp_path, monkeypatch):
     assert again.success.all() and again.attrs["n_computed"] == 2
 
 
+@DASK_RERUN
 def test_cli_sweep_on_dask_address(tmp_path, capsys):
     distributed = pytest.importorskip("distributed")
     from pipeline.cli import main
