@@ -46,6 +46,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from pipeline.l1table import json_safe  # noqa: E402  (after the path set-up above)
+
 #: Truths: the (μ̂, Ê) implied by the paper's Table I.
 CASES = ("SDS", "BLG")
 QUANTITIES = ("lambda", "mu_hat", "E_hat", "mu", "E")
@@ -602,7 +604,8 @@ def main(argv: list[str] | None = None) -> int:
             (tmp / "index.html").write_text(page, encoding="utf-8")
             for name, data in images.items():
                 (tmp / name).write_bytes(data)
-            (tmp / "results.json").write_text(json.dumps(_clean(res), indent=1), encoding="utf-8")
+            (tmp / "results.json").write_text(json.dumps(json_safe(res), indent=1),
+                                              encoding="utf-8")
         for s in reading + conclusions:
             print(s)
         print(f"wall time {res['wall_s']:.1f} s; {res['surrogate_runs']} simulations run; "
@@ -627,21 +630,6 @@ def main(argv: list[str] | None = None) -> int:
 
     write_page(mc, lin_mc, sur.n_runs)
     return 0
-
-
-def _clean(obj):
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
 
 
 if __name__ == "__main__":

@@ -38,14 +38,14 @@ META_KEYS = ("px_per_m", "d1_m", "d2_m", "w", "fps", "t1_frame", "t1_time_s", "s
              "n_frames", "foamt1_version")
 
 
-def _clean(obj):
-    """JSON-safe copy: numpy -> python, NaN/inf -> None."""
+def json_safe(obj):
+    """JSON-safe copy: numpy -> python, NaN/inf -> None, paths -> str."""
     if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
+        return {str(k): json_safe(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [json_safe(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _clean(obj.tolist())
+        return json_safe(obj.tolist())
     if isinstance(obj, (np.bool_, bool)):
         return bool(obj)
     if isinstance(obj, (np.integer,)):
@@ -94,7 +94,7 @@ def write_l1_csv(table, path, meta: dict) -> tuple[Path, Path]:
     out["flags"] = out["flags"].fillna("").astype(str)
     path = Path(path)
     js = sidecar_path(path)
-    doc = _clean({"format": "foamt1-l1", "format_version": 1, **meta,
+    doc = json_safe({"format": "foamt1-l1", "format_version": 1, **meta,
                   "columns": L1_COLUMNS})
     with atomic_path(path) as tmp:
         out.to_csv(tmp, index=False, float_format="%.9g")
