@@ -355,28 +355,47 @@ def _polarity_score(r, cal, med, noise):
 
 
 def _measure_width(r, cal, thr):
-    widths, amps = [], []
-    if cal is not None and cal.has_pins and math.isfinite(cal.pin_radius_px):
-        for k in range(4):
-            tr = _trace_from_pin(r, cal, k, thr, width_guess=3.0, max_len=40.0)
-            if tr is None or len(tr) < 4:
-                continue
-            pts = tr[1:]
-            dirs = np.diff(tr, axis=0)
-            dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-            offs, prof = _profile_stats(r, pts, dirs, 6.0)
+    """Film width and peak from profiles across the films traced from the pins.
+
+    The width is box-equivalent: area / peak of the transverse profile above half the
+    threshold, median over the rows (exact for a box profile, 2.5 sigma for a Gaussian one).
+    Unlike a second moment it is not inflated by the profile's tails (compression ringing,
+    the hat's floor), which made thin films at low resolution look almost twice as wide.
+    The profile reaches out 2.5 widths (at least 6 px), re-measured once if the film turns out
+    wider than the first guess.
+    """
+    if cal is None or not cal.has_pins or not math.isfinite(cal.pin_radius_px):
+        return math.nan, math.nan
+    traces = []
+    for k in range(4):
+        tr = _trace_from_pin(r, cal, k, thr, width_guess=3.0, max_len=40.0)
+        if tr is None or len(tr) < 4:
+            continue
+        dirs = np.diff(tr, axis=0)
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        traces.append((tr[1:], dirs))
+    if not traces:
+        return math.nan, math.nan
+    half = 6.0
+    for _ in range(2):
+        widths, amps = [], []
+        for pts, dirs in traces:
+            offs, prof = _profile_stats(r, pts, dirs, half)
             prof = np.clip(prof - thr * 0.5, 0, None)
-            s = prof.sum(axis=1)
-            ok = s > 0
+            pk = prof.max(axis=1)
+            ok = pk > 0
             if not ok.any():
                 continue
-            cen = (prof * offs).sum(axis=1)[ok] / s[ok]
-            var = (prof * offs ** 2).sum(axis=1)[ok] / s[ok] - cen ** 2
-            widths.append(math.sqrt(12.0 * max(float(np.median(var)), 1e-6)))
-            amps.append(float(np.median(prof.max(axis=1)[ok])) + thr * 0.5)
-    if not widths:
-        return math.nan, math.nan
-    return float(np.median(widths)), float(np.median(amps))
+            step = float(offs[1] - offs[0])
+            widths.append(float(np.median(prof.sum(axis=1)[ok] * step / pk[ok])))
+            amps.append(float(np.median(pk[ok])) + thr * 0.5)
+        if not widths:
+            return math.nan, math.nan
+        width = float(np.median(widths))
+        if 2.5 * width <= half:
+            break
+        half = 2.5 * width
+    return width, float(np.median(amps))
 
 
 # --------------------------------------------------------------------------- tracing
@@ -837,6 +856,13 @@ def _prior_from_detection(prior: Detection, before: Detection | None, app: Appea
     V = prior.vertices.copy()
     if (before is not None and before.found and before.phase == prior.phase):
         V = V + (prior.vertices - before.vertices)  # constant-velocity prediction
+    if prior.phase == "pre":
+        d = prior.vertices[1] - prior.vertices[0]
+        nd = math.hypot(float(d[0]), float(d[1]))
+        if nd == 0 or float((V[1] - V[0]) @ d) / nd < app.a_min:
+            # the old film is predicted to vanish (T1 now): the new film appears with a
+            # finite length, a jump no band around the old vertices follows; trace again
+            return None
     tang = np.zeros((4, 2))
     curv = np.zeros(4)
     vidx = _POST_V if prior.phase == "post" else _PRE_V
@@ -980,13 +1006,21 @@ def detect_frame(frame: np.ndarray, calibration, appearance: Appearance,
         if pr is None:
             return Detection(phase="none", flags=("no_films",))
     det = _refine(frame, calibration, app, pr, ex)
-    if det.phase != "none" or "traced" in flags:
+    if "traced" in flags:
         return _with_flags(det, flags)
-    # tracking failed: start again from the pins
+    if det.phase != "none" and not det.pred_err_px > pr.tol:
+        return det
+    # tracking failed, or the films were found farther from the prediction than the search
+    # band reaches (what was found may be a wrong piece): start again from the pins
     pr = _init_prior(frame, calibration, app, ex)
     if pr is None:
+        if det.phase != "none":
+            return det
         return Detection(phase="none", flags=("no_films", "lost"))
-    return _with_flags(_refine(frame, calibration, app, pr, ex), ["traced"])
+    det2 = _refine(frame, calibration, app, pr, ex)
+    if det2.phase == "none" and det.phase != "none":
+        return det
+    return _with_flags(det2, ["traced"])
 
 
 def _with_flags(det: Detection, extra) -> Detection:
@@ -1058,14 +1092,16 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
             v = V[vidx[k]].copy()
             other = V[1 - vidx[k]].copy()
             a_lo, a_hi = _window(app, cal, k, v, tang[k], frame.shape, hp)
-            if wide or fits[k] is None:
+            f = fits[k]
+            a_v = f.local(v)[0] if f is not None and not wide else 0.0
+            if f is None or wide or abs(f.slope_at(a_v)) > 0.3:
+                # (a previous fit in a frame turned > 17 degrees from the film is not
+                # followed: its window would cut the film obliquely; start from the tangent)
                 pred = (0.0, 0.0, curv[k])
                 o, t = v, tang[k].copy()
             else:
-                f = fits[k]
                 o, t = f.origin, f.t
                 pred = tuple(f.coef)
-                a_v, _ = f.local(v)
                 a_lo, a_hi = a_lo + a_v, a_hi + a_v
             specs.append((o, t, pred, a_lo, a_hi, (other, app.a_min), not wide))
         central_pred = None
