@@ -59,6 +59,7 @@ def make_example(key: str, out: Path, *, progress: bool = True) -> dict:
 
     import simulator
     from pipeline.atomic import write_text_atomic
+    from pipeline.sweepcache import code_version
     from pipeline.synthetic import render_experiment, snapshots_at
     from simulator import Geometry, Params, simulate, units
 
@@ -141,6 +142,7 @@ def make_example(key: str, out: Path, *, progress: bool = True) -> dict:
         "px_per_m": px_per_m, "csv": csv_path.name, "csv_noise_px": cfg["noise_px"],
         "csv_noise_m": sig_m, "seed": cfg["seed"],
         "simulator_version": simulator.__version__,
+        "simulator_code": code_version(),
         "sim_wall_s": sim_wall_s,
         "units": {"lambda": "Pa s/m", "mu": "Pa s/m", "E": "N/m", "gamma_eq": "N/m",
                   "T_lambda_s": "s"},

@@ -40,6 +40,9 @@ from .errors import InputError
 
 METHODS = ("joint", "paper")
 
+#: Valley descents of the joint fit: from the best this many start points (see _minimize_tq).
+N_DESCENTS = 3
+
 #: Relative-stderr thresholds of the plain-words reading.
 WELL_DETERMINED = 0.05
 POORLY_DETERMINED = 0.25
@@ -417,7 +420,15 @@ class _Problem:
         if self.method == "paper":
             tau_p = self.runs[0].surrogate.time_to_fraction(self.criterion, self.theta(p))
             return self.t_p / tau_p
-        return float(p["T_lambda_s"]) * (self.runs[i].d1_m / self.d1_ref) ** 2
+        if "t_q_s" in p:  # reparametrised joint fit (see _minimize_tq)
+            T = float(p["t_q_s"]) / self.tau_q(p)
+        else:
+            T = float(p["T_lambda_s"])
+        return T * (self.runs[i].d1_m / self.d1_ref) ** 2
+
+    def tau_q(self, p) -> float:
+        """Dimensionless time to the surrogate's reference fraction q (first run's geometry)."""
+        return math.exp(self.runs[0].surrogate.curve(self.theta(p))[0])
 
     def model_norm(self, p, i: int, t: np.ndarray) -> np.ndarray:
         """Model in units of the run's plateau estimate."""
@@ -520,6 +531,37 @@ def _minimize(problem: _Problem, params, tol: float | None = None, max_nfev: int
     mini = lmfit.Minimizer(lambda p: problem.residual(p), params, nan_policy="raise",
                            max_nfev=max_nfev)
     return mini, mini.minimize(method="leastsq", **kws)
+
+
+def _minimize_tq(problem: _Problem, params, max_nfev: int = 2000):
+    """Joint least squares with T_lambda replaced by the physical time t_q = T_lambda tau_q.
+
+    Once T_lambda is free, it and mu_hat are anti-correlated at r ~ -0.998 (a larger mu_hat
+    slows the rise much as a larger T_lambda does), a long curved valley in which
+    Levenberg-Marquardt crawls and can stop far from the minimum (seen on a BLG-like curve:
+    stopped at mu_hat 4 with a profile chi2 ~90 noise units above the minimum at mu_hat 1.1).
+    The time t_q at which the rise is a fraction q complete is what the data fix directly,
+    so in (t_q, shape, t0, final length) the valley is nearly straight along the shape axes.
+    Returns the parameters translated back to ``T_lambda_s`` and the chi-square.
+    """
+    import lmfit
+
+    q = lmfit.Parameters()
+    tau0 = problem.tau_q(params)
+    for name, par in params.items():
+        if name == "T_lambda_s":
+            q.add("t_q_s", value=par.value * tau0, min=par.min * tau0, max=par.max * tau0)
+        else:
+            q.add(name, value=par.value, min=par.min, max=par.max, vary=par.vary)
+    _, res = _minimize(problem, q, max_nfev=max_nfev)
+    out = params.copy()
+    for name in out:
+        if name == "T_lambda_s":
+            T = float(res.params["t_q_s"].value) / problem.tau_q(res.params)
+            out[name].set(value=float(np.clip(T, out[name].min, out[name].max)))
+        else:
+            out[name].set(value=float(res.params[name].value))
+    return out, float(res.chisqr), res
 
 
 def _profile_chi2(problem: _Problem, best_params, theta: dict) -> float:
@@ -767,21 +809,35 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
         cands = [dict(start)] if start else _start_candidates(names, bounds)
         for r in runs:
             r.surrogate.prefetch([k for c in cands for k in r.surrogate.stencil_nodes(c)])
-        best_c, best_chi = None, math.inf
+        scored = []
         for c in cands:
             T0 = _start_T(problem, c)
             p0 = problem.make_params(c, T0)
             chi = _profile_chi2(problem, p0, c)
             tried.append(f"start {c or '(no shape parameters)'}: chi2 {chi:.4g}")
-            if chi < best_chi:
-                best_c, best_chi = (c, T0), chi
-        c, T0 = best_c
+            scored.append((chi, len(scored), c, T0))
+        scored.sort(key=lambda x: (x[0], x[1]))
+        _, _, c, T0 = scored[0]
         if names:
             for r in runs:
                 r.surrogate.prefetch(r.surrogate.stencil_nodes(
                     {n: v * 1.01 for n, v in c.items()}))
         params = problem.make_params(c, T0)
         tol = 1e-3 if method == "paper" else None
+        if method == "joint" and names and "T_lambda_s" in params:
+            # descend the T_lambda-mu_hat valley in the t_q parametrisation from the best
+            # N_DESCENTS starts, keep the lowest chi2, then polish (and get the covariance)
+            # in the reported parametrisation
+            best_q, best_qchi = None, math.inf
+            for chi0, _, c_i, T_i in scored[:N_DESCENTS]:
+                if not math.isfinite(chi0):
+                    continue
+                p_i, chi_i, r_i = _minimize_tq(problem, problem.make_params(c_i, T_i))
+                tried.append(f"t_q descent from {c_i}: chi2 {chi_i:.6g} ({r_i.message})")
+                if chi_i < best_qchi:
+                    best_q, best_qchi = p_i, chi_i
+            if best_q is not None:
+                params = best_q
         if any(par.vary for par in params.values()):
             mini, res = _minimize(problem, params, tol=tol)
             tried.append(f"leastsq from {c}: {res.message}")

@@ -126,3 +126,24 @@ def test_script_is_deterministic(tmp_path, monkeypatch):
     frames = sorted((tmp_path / "a" / "sds" / "sds_synthetic").glob("*.png"))
     assert len(frames) == g1["n_frames"] == g1["t1_frame"] + math.ceil(
         4.0 * g1["T_lambda_s"] * 120.0)
+
+
+@pytest.mark.parametrize("sol", list(SOLS))
+def test_bundled_truth_is_the_current_simulator(sol):
+    """The bundled videos must show what today's simulator computes at the generating values.
+
+    (They were once made with an older vertex-drag rule and differed by up to 0.87 px, which
+    alone biased the fitted lambda by several per cent.) Rerun ``python data/make_examples.py``
+    when this fails after a change of the physics.
+    """
+    from simulator import Geometry, Params, simulate
+
+    key = SOLS[sol]
+    g = json.loads((DATA / key / "generating_values.json").read_text())
+    truth = pd.read_csv(DATA / key / f"{Path(g['video']).name}.truth.csv")
+    post = truth[truth["phase"] == "post_t1"]
+    r = simulate("vfst", Params(mu_hat=g["mu_hat"], E_hat=g["E_hat"], rtol=1e-5),
+                 Geometry.symmetric(g["w"], g["l0_d1"]))
+    l1 = np.interp(post["t_s"].to_numpy() / g["T_lambda_s"], r.t, r.l1) * g["d1_m"]
+    err_px = (l1 - post["l1_m"].to_numpy()) * g["px_per_m"]
+    assert np.max(np.abs(err_px)) < 0.05, f"max {np.max(np.abs(err_px)):.3f} px"
