@@ -88,7 +88,12 @@ class Appearance:
     @property
     def a_min(self) -> float:
         """Junction core excluded from the fits (px)."""
-        return max(1.2 * self.width_px + 4.0, 5.0)
+        # half the film (where the neighbouring films' edges leave a row across this one)
+        # + 2 rows of the running mean along the film + bilinear sampling; wider swollen
+        # borders are trimmed from the data (_trim_swollen). The curves are extrapolated
+        # across this core to the vertex: a larger core biased l1 on films curved near
+        # their vertices (-0.12 px over the first 10 post-T1 frames with 1.2 w + 4).
+        return max(0.5 * self.width_px + 2.5, 3.0)
 
 
 @dataclass(frozen=True)
@@ -649,8 +654,42 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0, groups=N
         r = ok[k]
         if r.sum() < 4:
             continue
+        r = _trim_swollen(r, var[k])
         out[live[k]] = _poly_fit(A[k, r], bp[k, r] + cen[k, r], W[k, r], peak[k, r],
                                  var[k, r], sp[0], sp[1], app)
+    return out
+
+
+def _trim_swollen(ok: np.ndarray, var: np.ndarray) -> np.ndarray:
+    """Drop the rows at either end of a piece where the film looks swollen.
+
+    ``var`` is each row's profile variance (px^2). Leading and trailing rows (at most a third
+    of the rows at each end) whose apparent width exceeds 1.5x the piece's median are not
+    this film alone: a Plateau border swelling into the junction, or a pin's meniscus. The
+    fixed junction-core exclusion is kept small (the curves are extrapolated across it, and
+    films curved near their vertex make that extrapolation biased); this removes what is
+    wider than the film, wherever it ends.
+    """
+    idx = np.flatnonzero(ok)
+    n = len(idx)
+    if n < 12:
+        return ok
+    v = var[idx]
+    lim = 2.25 * float(np.median(v)) + 0.05  # (1.5 x width)^2, width^2 = 12 var
+    big = (v > lim).tolist()
+    cap = n // 3
+    lo = 0
+    while lo < cap and big[lo]:
+        lo += 1
+    hi = 0
+    while hi < cap and big[n - 1 - hi]:
+        hi += 1
+    if lo == 0 and hi == 0:
+        return ok
+    out = ok.copy()
+    out[idx[:lo]] = False
+    if hi:
+        out[idx[n - hi:]] = False
     return out
 
 

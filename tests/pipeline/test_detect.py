@@ -211,3 +211,58 @@ def test_grouped_pieces_equal_separate_calls():
         np.testing.assert_allclose(a.cov, b.cov, rtol=1e-12, atol=1e-20)
         np.testing.assert_allclose([a.width_px, a.amplitude], [b.width_px, b.amplitude],
                                    rtol=1e-12)
+
+
+@pytest.mark.parametrize("width_px,film_w", [(256, 2.5), (640, 1.5), (640, 6.0)])
+def test_width_estimate_is_box_equivalent(width_px, film_w):
+    """The film width is the box-equivalent width (area / peak), not inflated by the
+    profile's tails: within 0.6 px of the drawn line width at any resolution."""
+    fr = sy.render_frames(sy.demo_shapes(), [0.3], fps=100, width_px=width_px,
+                          film_width_px=film_w, noise=0.004)[1]
+    c = cal.calibrate_frame(fr[-1], 0.04)
+    app = de.estimate_appearance(fr[-1], c)
+    assert abs(app.width_px - film_w) < 0.6, app.width_px
+
+
+def _swell(img, centres, r):
+    """Darken a disc of radius r (px, area-exact to 1/16 px^2) at each centre to the film's
+    grey: a crude, symmetric Plateau border swelling at the vertices."""
+    h, w = img.shape
+    yy, xx = np.mgrid[0:4 * h, 0:4 * w] / 4.0 - 0.375
+    out = img.astype(float)
+    for cx, cy in centres:
+        cov = ((xx - cx) ** 2 + (yy - cy) ** 2 < r * r).reshape(h, 4, w, 4).mean(axis=(1, 3))
+        lvl = float(img[int(round(cy)), int(round(cx))])
+        out = out * (1 - cov) + lvl * cov
+    return np.clip(np.round(out), 0, 255).astype(img.dtype)
+
+
+def test_swollen_junction_is_trimmed(monkeypatch):
+    """Vertices with a swollen core (disc of 4 film widths) stay sub-pixel because the rows
+    where the film looks wider than itself are trimmed; without the trim they are not."""
+    times = np.array([0.02, 0.05, 0.1, 0.2, 0.3, 0.4])
+    truth, fr = sy.render_frames(sy.demo_shapes(bow=0.08), times, fps=100, width_px=480,
+                                 noise=0.004)
+    fr = np.array([_swell(f, [(r.xl_px, r.yl_px), (r.xr_px, r.yr_px)], 5.0)
+                   for f, (_, r) in zip(fr, truth.iterrows(), strict=True)])
+    c = cal.calibrate_frame(fr[-1], 0.04)
+    app = de.estimate_appearance(fr[-1], c)
+
+    def errors():
+        return np.array([d.l1_px - r.l1_px for d, (_, r) in
+                         zip(_track(fr, c, app), truth.iterrows(), strict=True)])
+
+    assert np.max(np.abs(errors())) < 0.3
+    monkeypatch.setattr(de, "_trim_swollen", lambda ok, var: ok)
+    assert np.max(np.abs(errors())) > 0.3
+
+
+def test_trim_swollen_ends_only():
+    var = np.full(30, 0.5)
+    var[:3] = 3.0      # swollen at the vertex end
+    var[-2:] = 2.0     # and at the far end
+    var[15] = 5.0      # an outlier inside is not trimmed here (the robust fit drops it)
+    ok = np.ones(30, bool)
+    got = de._trim_swollen(ok, var)
+    assert not got[:3].any() and not got[-2:].any() and got[3:28].all()
+    assert de._trim_swollen(ok[:8], var[:8]).all()  # too few rows: unchanged

@@ -158,3 +158,26 @@ def test_opencv_threads_do_not_change_the_result_and_are_restored(video):
         cv2.setNumThreads(n0)
     pd.testing.assert_frame_equal(a, b)
     pd.testing.assert_frame_equal(a, c)
+
+
+def early_post_t1_bias(table, truth) -> tuple[float, float]:
+    """Mean signed l1 error (px) over the first 10 and the next 20 post-T1 frames."""
+    m = table.merge(truth, on="frame", suffixes=("", "_t"))
+    e = (m["l1_px"] - m["l1_px_t"]).to_numpy()[(m["phase"] == "post_t1").to_numpy()]
+    return float(np.nanmean(e[:10])), float(np.nanmean(e[10:30]))
+
+
+def test_no_early_bias_on_curved_fast_films():
+    """Bundled SYNTHETIC VF+ST video (SDS, 1000 fps): right after the T1 the lateral films are
+    strongly curved near their vertices and the new film is short. The vertex is extrapolated
+    across the junction core; l1 must not be biased there (a bias, unlike noise, moves the
+    fitted lambda): |mean signed error| < 0.05 px over the first 10 and the next 20 frames."""
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "data" / "sds" / "sds_synthetic.avi"
+    if not path.exists():
+        pytest.skip("bundled example not present")
+    res = extract(path, keep_detections=False)
+    truth = pd.read_csv(str(path) + ".truth.csv")
+    b10, b20 = early_post_t1_bias(res.table, truth)
+    assert abs(b10) < 0.05 and abs(b20) < 0.05, (b10, b20)
