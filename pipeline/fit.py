@@ -40,8 +40,12 @@ from .errors import InputError
 
 METHODS = ("joint", "paper")
 
-#: Valley descents of the joint fit: from the best this many start points (see _minimize_tq).
+#: Valley descents of the joint fit (see _minimize_tq): from at most this many of the best
+#: start points, those whose start chi2 is within DESCENT_CHI2_FACTOR of the best one's (a
+#: second valley is explored only when the start grid cannot tell them apart; every descent
+#: costs new surrogate nodes on a cold cache).
 N_DESCENTS = 3
+DESCENT_CHI2_FACTOR = 2.0
 
 #: Relative-stderr thresholds of the plain-words reading.
 WELL_DETERMINED = 0.05
@@ -830,7 +834,7 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
             # in the reported parametrisation
             best_q, best_qchi = None, math.inf
             for chi0, _, c_i, T_i in scored[:N_DESCENTS]:
-                if not math.isfinite(chi0):
+                if not math.isfinite(chi0) or chi0 > DESCENT_CHI2_FACTOR * scored[0][0]:
                     continue
                 p_i, chi_i, r_i = _minimize_tq(problem, problem.make_params(c_i, T_i))
                 tried.append(f"t_q descent from {c_i}: chi2 {chi_i:.6g} ({r_i.message})")

@@ -534,6 +534,9 @@ class CurveSurrogate:
             shape = [1] * len(st)
             shape[d] = -1
             wgrid = wgrid * s[1].reshape(shape)
+        keys = [tuple(int(g[idx]) for g in grids) for idx in np.ndindex(wgrid.shape)]
+        if sum(self._recall(k) is None for k in keys) >= 2:
+            self.prefetch(keys)  # a new stencil: its missing nodes in parallel
         log_tq = 0.0
         y = np.zeros(S_GRID.size)
         for idx in np.ndindex(wgrid.shape):
