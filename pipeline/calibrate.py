@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .detect import _nb_bilinear, _njit
 from .errors import InputError
 
 PIN_NAMES = ("left-bottom", "left-top", "right-bottom", "right-top")
@@ -396,6 +397,8 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
     gi = np.linspace(-0.5, 0.5, 7)
     disc = np.array([(x, y) for x in gi for y in gi if x * x + y * y <= 0.25])
     ring_th = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    from . import detect as _de
+
     for _ in range(rounds):
         R = int(math.ceil(2.2 * r + 4))
         x0, x1 = max(int(c[0]) - R, 0), min(int(c[0]) + R + 1, w)
@@ -403,6 +406,13 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
         if x1 - x0 < 5 or y1 - y0 < 5:
             break
         roi = np.asarray(img[y0:y1, x0:x1], dtype=np.float32)
+        if _de.USE_COMPILED:
+            out = np.empty(3)
+            if not _nb_pin_round(roi, c[0], c[1], r, disc, ring_th, dirs, float(x0),
+                                 float(y0), out):
+                break
+            c, r = out[:2].copy(), float(out[2])
+            continue
         pin_s = _bilinear(roi, c[0] - x0 + r * disc[:, 0], c[1] - y0 + r * disc[:, 1])
         rr_ = np.r_[1.6 * r + 2, 1.8 * r + 2.5, 2.0 * r + 3]
         RX = c[0] - x0 + rr_[:, None] * np.cos(ring_th)[None, :]
@@ -450,6 +460,112 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
             keep = new
         c, r = cc, rr
     return c, float(r)
+
+
+@_njit
+def _nb_pin_round(roi, cx, cy, r, disc, ring_th, dirs, x0, y0, out):
+    """One round of :func:`refine_pin`, compiled (same steps as the numpy reference; the
+    circle fit's sums in another order). Writes ``(cx, cy, r)`` to ``out``; False where the
+    reference stops."""
+    hh, ww = roi.shape
+    nd = disc.shape[0]
+    pin_s = np.empty(nd)
+    for i in range(nd):
+        pin_s[i] = _nb_bilinear(roi, cx - x0 + r * disc[i, 0], cy - y0 + r * disc[i, 1])
+    rr3 = (1.6 * r + 2, 1.8 * r + 2.5, 2.0 * r + 3)
+    nt = ring_th.shape[0]
+    ring_s = np.empty(3 * nt)
+    m = 0
+    for a in range(3):
+        for t in range(nt):
+            X = cx - x0 + rr3[a] * math.cos(ring_th[t])
+            Y = cy - y0 + rr3[a] * math.sin(ring_th[t])
+            if X >= 0 and X <= ww - 1 and Y >= 0 and Y <= hh - 1:
+                ring_s[m] = _nb_bilinear(roi, X, Y)
+                m += 1
+    if m < 8:
+        return False
+    lv = np.median(pin_s)
+    bv = np.median(ring_s[:m])
+    if abs(lv - bv) < 1e-6:
+        return False
+    rad = np.arange(0.3 * r, 1.8 * r + 2, 0.25)
+    nr = rad.shape[0]
+    nray = dirs.shape[0]
+    px = np.empty(nray)
+    py = np.empty(nray)
+    npt = 0
+    vprev = 0.0
+    for k in range(nray):
+        first = -1
+        for i in range(nr):
+            X = cx + dirs[k, 0] * rad[i] - x0
+            Y = cy + dirs[k, 1] * rad[i] - y0
+            v = (_nb_bilinear(roi, X, Y) - bv) / (lv - bv)
+            if v < 0.5:
+                first = i
+                break
+            vprev = v
+        if first <= 0:
+            continue
+        v0, v1 = vprev, v
+        den = v0 - v1 if v0 - v1 > 1e-9 else 1.0
+        frac = (v0 - 0.5) / den
+        re = rad[first - 1] + frac * (rad[first] - rad[first - 1])
+        px[npt] = cx + dirs[k, 0] * re
+        py[npt] = cy + dirs[k, 1] * re
+        npt += 1
+    if npt < 12:
+        return False
+    keep = np.ones(npt, np.bool_)
+    new = np.empty(npt, np.bool_)
+    res = np.empty(npt)
+    ccx = ccy = rr = 0.0
+    for _ in range(3):
+        nk = 0
+        mx = my = 0.0
+        for i in range(npt):
+            if keep[i]:
+                mx += px[i]
+                my += py[i]
+                nk += 1
+        mx /= nk
+        my /= nk
+        M = np.zeros((3, 3))
+        bb = np.zeros(3)
+        for i in range(npt):
+            if keep[i]:
+                ax, ay = 2.0 * (px[i] - mx), 2.0 * (py[i] - my)
+                rhs = (px[i] - mx) ** 2 + (py[i] - my) ** 2
+                row = (ax, ay, 1.0)
+                for a in range(3):
+                    bb[a] += row[a] * rhs
+                    for b in range(3):
+                        M[a, b] += row[a] * row[b]
+        sol = np.linalg.solve(M, bb)
+        ccx, ccy = sol[0] + mx, sol[1] + my
+        rr = math.sqrt(max(sol[2] + sol[0] * sol[0] + sol[1] * sol[1], 0.0))
+        ak = np.empty(nk)
+        q = 0
+        for i in range(npt):
+            res[i] = math.hypot(px[i] - ccx, py[i] - ccy) - rr
+            if keep[i]:
+                ak[q] = abs(res[i])
+                q += 1
+        mad = 1.4826 * np.median(ak) + 1e-3
+        n_new = 0
+        same = True
+        for i in range(npt):
+            new[i] = abs(res[i]) < 3 * mad
+            if new[i]:
+                n_new += 1
+            if new[i] != keep[i]:
+                same = False
+        if n_new < 12 or same:
+            break
+        keep[:] = new
+    out[0], out[1], out[2] = ccx, ccy, rr
+    return True
 
 
 def track_pins(frame: np.ndarray, pins_px, radius_px: float, *, n_iter: int = 2,

@@ -159,6 +159,11 @@ class BranchFit:
         return (self.origin[None, :] + a[:, None] * self.t[None, :]
                 + self.b_at(a)[:, None] * self.n[None, :])
 
+    @functools.cached_property
+    def packed(self) -> np.ndarray:
+        """``[origin, t, coef, cov.ravel()]`` (24 values) for the compiled vertex solve."""
+        return np.concatenate([self.origin, self.t, self.coef, self.cov.ravel()])
+
     def tangent_at(self, a: float) -> np.ndarray:
         s = float(self.slope_at(a))
         tx, ty = float(self.t[0]), float(self.t[1])
@@ -216,7 +221,8 @@ class Detection:
 
     @property
     def found(self) -> bool:
-        return self.phase in ("post", "pre") and bool(np.all(np.isfinite(self.vertices)))
+        return self.phase in ("post", "pre") and all(map(math.isfinite,
+                                                          self.vertices.ravel().tolist()))
 
 
 # --------------------------------------------------------------------------- ridge image
@@ -231,7 +237,10 @@ def _rect_kernel(kernel: int) -> np.ndarray:
     return k
 
 
-def _hat(img: np.ndarray, app_dark: bool, kernel: int, pre_sigma: float) -> np.ndarray:
+def _hat(img: np.ndarray, app_dark: bool, kernel: int, pre_sigma: float,
+         native: bool = False) -> np.ndarray:
+    """Black-hat (dark films) or top-hat of ``img``, float32 (``native``: integer frames
+    give the frame's integer type, same values)."""
     import cv2
 
     ker = _rect_kernel(int(kernel))
@@ -241,7 +250,7 @@ def _hat(img: np.ndarray, app_dark: bool, kernel: int, pre_sigma: float) -> np.n
         # are exact in the native type, and several times faster than in float32
         r = cv2.morphologyEx(np.ascontiguousarray(img), op, ker,
                              borderType=cv2.BORDER_REPLICATE)
-        return r.astype(np.float32)
+        return r if native else r.astype(np.float32)
     f = img.astype(np.float32, copy=False)
     if pre_sigma > 0:
         f = cv2.GaussianBlur(f, (0, 0), pre_sigma)
@@ -299,12 +308,16 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     of traced film profiles. Noise: 1.4826 x MAD of the ridge image.
     """
     img = np.asarray(frame)
-    lo_, hi_ = np.percentile(img, [0.1, 99.9])
+    if img.dtype in (np.uint8, np.uint16):
+        lo_, hi_ = _int_percentiles(img, (0.1, 99.9))
+    else:
+        lo_, hi_ = np.percentile(img, [0.1, 99.9])
     floor = max(0.005 * float(hi_ - lo_), 0.25)  # compressed flat backgrounds have MAD ~ 0
     best = None
     for dark in (True, False):
-        r = _hat(img, dark, 15, 0.0)
+        r = _hat(img, dark, 15, 0.0, native=True)
         med, mad = _median_mad(r)
+        r = r.astype(np.float32, copy=False)
         noise = max(1.4826 * mad, floor)
         score = _polarity_score(r, calibration, med, noise)
         if best is None or score > best[0]:
@@ -326,8 +339,7 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
             width, amp = 2.0, float(np.percentile(r, 99.9))
     width = float(np.clip(width, 0.8, 40.0))
     kernel = 2 * int(math.ceil(0.9 * width + 2.5)) + 1
-    r2 = _hat(img, dark, kernel, pre_sigma)
-    med2, mad2 = _median_mad(r2)
+    med2, mad2 = _median_mad(_hat(img, dark, kernel, pre_sigma, native=True))
     noise2 = max(1.4826 * mad2, floor)
     thr2 = med2 + max(4.0 * noise2, 0.15 * (amp - med2))
     return Appearance(dark_films=dark, width_px=width, kernel=kernel, threshold=thr2,
@@ -335,9 +347,35 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
 
 
 def _median_mad(r: np.ndarray) -> tuple[float, float]:
-    """``(median(r), median(|r - median(r)|))``."""
+    """``(median(r), median(|r - median(r)|))``; exact and O(n) from a histogram for
+    unsigned integer images (a full-frame sort-based median costs ~5 ms)."""
+    if r.dtype in (np.uint8, np.uint16):
+        flat = r.ravel()
+        n = flat.size
+        cum = np.cumsum(np.bincount(flat))
+        lo, hi = np.searchsorted(cum, [(n - 1) // 2, n // 2], side="right")
+        # deviations from a median that may be a half-integer: 2 |r - med| is an integer
+        dev2 = np.abs(flat.astype(np.int32) * 2 - int(lo + hi))
+        cum = np.cumsum(np.bincount(dev2))
+        dlo, dhi = np.searchsorted(cum, [(n - 1) // 2, n // 2], side="right")
+        return 0.5 * float(lo + hi), 0.25 * float(dlo + dhi)
     med = float(np.median(r))
     return med, float(np.median(np.abs(r - med)))
+
+
+def _int_percentiles(img: np.ndarray, qs) -> list[float]:
+    """``np.percentile(img, qs)`` (linear interpolation) of an unsigned integer image, from its
+    histogram."""
+    flat = img.ravel()
+    n = flat.size
+    cum = np.cumsum(np.bincount(flat))
+    out = []
+    for q in qs:
+        pos = q / 100.0 * (n - 1)
+        i = int(math.floor(pos))
+        a, b = np.searchsorted(cum, [i, min(i + 1, n - 1)], side="right")
+        out.append(float(a) + (pos - i) * float(int(b) - int(a)))
+    return out
 
 
 def _pin_circle(cal, k, r, n=360):
@@ -404,13 +442,16 @@ def _measure_width(r, cal, thr):
 
 
 # --------------------------------------------------------------------------- tracing
-def _trace(r, start, d0, thr, *, step, half, max_len, stop_pts=()):
+def _trace(r, start, d0, thr, *, step, half, max_len):
     """Follow a ridge from ``start`` along ``d0``; returns (n, 2) points."""
     h, w = r.shape
     px, py = float(start[0]), float(start[1])
     nd = math.hypot(float(d0[0]), float(d0[1]))
     dx, dy = float(d0[0]) / nd, float(d0[1]) / nd
     offs = np.linspace(-half, half, int(4 * half) + 1)
+    if USE_COMPILED:
+        return _nb_trace(np.ascontiguousarray(r, dtype=np.float32), px, py, dx, dy,
+                         float(thr), float(step), offs, float(max_len))
     offl = offs.tolist()
     gauss = np.exp(-0.5 * (offs / half) ** 2)
     nv = len(offl)
@@ -519,6 +560,452 @@ def _border_anchors(r, thr, ex, margin):
     return out
 
 
+# --------------------------------------------------------------------------- compiled path
+# The per-row profile analysis and the polynomial fits below, compiled with numba, do exactly
+# what the numpy reference in _fit_pieces / _trim_swollen / _poly_fit does (same formulas,
+# same float32/float64 steps; only the summation order of some reductions differs, ~1e-15
+# relative). numpy pays 2-10 us per call on these ~10^4-sample arrays, which was most of the
+# per-frame time. Without numba the reference path runs (same results).
+try:
+    import numba as _numba
+except ImportError:  # pragma: no cover - numba is a dependency; the fallback is the reference
+    _numba = None
+
+#: use the compiled kernels when numba is importable (tests switch it off to compare)
+USE_COMPILED = _numba is not None
+
+
+def _njit(fn):
+    if _numba is None:
+        return fn
+    return _numba.njit(cache=True)(fn)
+
+
+@_njit
+def _nb_cholesky(G, D, L, z):
+    """Compiled :func:`_nested_cholesky` into preallocated ``L`` (D x D) and ``z`` (D)."""
+    n_ok = D
+    for i in range(D):
+        for j in range(i):
+            acc = G[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = acc / L[j, j]
+        acc = G[i, i]
+        for k in range(i):
+            acc -= L[i, k] * L[i, k]
+        if not acc > 1e-13 * G[i, i]:
+            n_ok = i
+            break
+        L[i, i] = math.sqrt(acc)
+        acc = G[i, D]
+        for k in range(i):
+            acc -= L[i, k] * z[k]
+        z[i] = acc / L[i, i]
+    return n_ok
+
+
+@_njit
+def _nb_back(L, z, d, c):
+    for i in range(d - 1, -1, -1):
+        acc = z[i]
+        for k in range(i + 1, d):
+            acc -= L[k, i] * c[k]
+        c[i] = acc / L[i, i]
+
+
+@_njit
+def _nb_normal(Z, W, sel, D, G):
+    for a in range(D + 1):
+        for b in range(D + 1):
+            G[a, b] = 0.0
+    for r in range(Z.shape[0]):
+        if not sel[r]:
+            continue
+        wr = W[r]
+        for a in range(D + 1):
+            za = Z[r, a] * wr
+            for b in range(D + 1):
+                G[a, b] += za * Z[r, b]
+
+
+@_njit
+def _nb_poly_fit(Ag, Bc, W, out_coef, out_cov, out_sel):
+    """Compiled :func:`_poly_fit` (numbers only). Returns ``(ok, rss)``; coefficients and
+    covariance (in px units, NC wide) in ``out_coef``/``out_cov``, used rows in ``out_sel``."""
+    n = Ag.shape[0]
+    span = Ag[n - 1] - Ag[0]
+    if n >= 16 and span >= 15.0:
+        max_deg = 3
+    elif n >= 8 and span >= 8.0:
+        max_deg = 2
+    else:
+        max_deg = 1
+    D = max_deg + 1
+    sc = max(span, 1.0)
+    Z = np.empty((n, D + 1))
+    for r in range(n):
+        u = Ag[r] / sc
+        Z[r, 0] = 1.0
+        for k in range(1, D):
+            Z[r, k] = Z[r, k - 1] * u
+        Z[r, D] = Bc[r]
+    G = np.empty((D + 1, D + 1))
+    L = np.zeros((D, D))
+    z = np.zeros(D)
+    c = np.zeros(D)
+    for r in range(n):
+        out_sel[r] = True
+    _nb_normal(Z, W, out_sel, D, G)
+    n_ok = _nb_cholesky(G, D, L, z)
+    if n_ok < D:
+        return False, 0.0
+    _nb_back(L, z, D, c)
+    res = np.empty(n)
+    asum = 0.0
+    for r in range(n):
+        acc = 0.0
+        for k in range(D):
+            acc += Z[r, k] * c[k]
+        res[r] = Bc[r] - acc
+        asum += abs(res[r])
+    sig = 1.2533 * (asum / n)
+    lim = max(3.0 * sig, 0.05)
+    n_keep = 0
+    for r in range(n):
+        if abs(res[r]) <= lim:
+            n_keep += 1
+    if n_keep >= max_deg + 3 and n_keep < n:
+        for r in range(n):
+            out_sel[r] = abs(res[r]) <= lim
+        _nb_normal(Z, W, out_sel, D, G)
+        L[:, :] = 0.0
+        z[:] = 0.0
+        n_ok = _nb_cholesky(G, D, L, z)
+        nn = n_keep
+    else:
+        nn = n
+    bb = G[D, D]
+    best_deg = -1
+    best_rss = 0.0
+    best_dof = 0
+    zz = 0.0
+    for k in range(2):
+        if k < n_ok:
+            zz += z[k] * z[k]
+    for deg in range(1, max_deg + 1):
+        dof = nn - (deg + 1)
+        if deg + 1 > n_ok or dof < 1:
+            break
+        if deg > 1:
+            zz += z[deg] * z[deg]
+        rss = max(bb - zz, 0.0)
+        if best_deg > 0 and (best_rss - rss) / max(rss / dof, 1e-300) < 7.0:
+            break
+        best_deg, best_rss, best_dof = deg, rss, dof
+    if best_deg < 0:
+        return False, 0.0
+    deg = best_deg
+    d1 = deg + 1
+    c[:] = 0.0
+    _nb_back(L, z, d1, c)
+    # inverse of the leading block from the factor
+    Li = np.zeros((d1, d1))
+    for j in range(d1):
+        Li[j, j] = 1.0 / L[j, j]
+        for i in range(j + 1, d1):
+            acc = 0.0
+            for k in range(j, i):
+                acc -= L[i, k] * Li[k, j]
+            Li[i, j] = acc / L[i, i]
+    rs = np.empty(nn)
+    q = 0
+    rss = 0.0
+    wsum = 0.0
+    for r in range(n):
+        if out_sel[r]:
+            acc = 0.0
+            for k in range(d1):
+                acc += Z[r, k] * c[k]
+            e = Bc[r] - acc
+            rs[q] = e
+            q += 1
+            rss += W[r] * e * e
+            wsum += W[r]
+    s0 = rss / best_dof
+    if nn > 8:
+        r0 = 0.0
+        for i in range(nn):
+            r0 += rs[i] * rs[i]
+        infl = 1.0
+        for lag in range(1, 5):
+            acc = 0.0
+            for i in range(lag, nn):
+                acc += rs[i] * rs[i - lag]
+            rho = acc / r0 if r0 > 0 else 0.0
+            infl += 2.0 * max(rho, 0.0)
+        s0 *= infl
+    for a in range(NC):
+        out_coef[a] = 0.0
+        for b in range(NC):
+            out_cov[a, b] = 0.0
+    for a in range(d1):
+        out_coef[a] = c[a] * sc ** (-a)
+        for b in range(d1):
+            acc = 0.0
+            for k in range(d1):
+                acc += Li[k, a] * Li[k, b]
+            out_cov[a, b] = s0 * acc * sc ** (-a) * sc ** (-b)
+    return True, rss / wsum if wsum > 0 else 0.0
+
+
+@_njit
+def _nb_pieces(v, Bo, lo, hi, cen_k, j0, w0, w1, usable, thr, hw, A, bp,
+               st, coef, cov, geo):
+    """Compiled rows -> fits of :func:`_fit_pieces` for all pieces.
+
+    ``v`` (K, n_a, nb) float32 samples minus the background level; ``lo``/``hi`` (K, n_a)
+    running-mean row ranges; ``cen_k`` (K) bool; ``j0``, ``w0``..``w1`` the centre sample and
+    the centred window; ``usable`` (K, n_a) bool; ``A``/``bp`` (K, n_a) row positions and
+    predicted centres. Per piece ``st[k]`` = 1 if fitted, ``coef[k]``/``cov[k]`` as
+    :class:`BranchFit`, ``geo[k]`` = (a_lo, a_hi, n_bins, width, amplitude, rms).
+    """
+    K, n_a, nb = v.shape
+    cs = np.empty((n_a + 1, nb), np.float32)
+    vs = np.empty(nb)
+    f4 = np.float32
+    hw4 = np.float64(f4(hw + 0.5))
+    lim_out = hw + 1.5
+    cen = np.empty(n_a)
+    Wr = np.empty(n_a)
+    var = np.empty(n_a)
+    peak = np.empty(n_a)
+    ok = np.empty(n_a, np.bool_)
+    for k in range(K):
+        st[k] = 0
+        for b in range(nb):
+            cs[0, b] = 0.0
+        for i in range(n_a):
+            for b in range(nb):
+                cs[i + 1, b] = cs[i, b] + v[k, i, b]
+        n_good = 0
+        n_use = 0
+        for i in range(n_a):
+            ok[i] = False
+            l_, h_ = lo[k, i], hi[k, i]
+            nr = max(h_ - l_, 1)
+            jm = 0
+            pk = -np.inf
+            for b in range(nb):
+                d = cs[h_, b] - cs[l_, b]
+                vs[b] = np.float64(d) / nr
+                if vs[b] > pk:
+                    pk = vs[b]
+                    jm = b
+            if cen_k[k]:
+                jm = j0
+                pk = -np.inf
+                for b in range(w0, w1 + 1):
+                    if vs[b] > pk:
+                        pk = vs[b]
+            peak[i] = pk
+            if usable[k, i]:
+                n_use += 1
+            good = usable[k, i] and pk > thr
+            if good:
+                n_good += 1
+            mj = Bo[jm]
+            sb = 0.0
+            no = 0
+            for b in range(nb):
+                if abs(Bo[b] - mj) > lim_out:
+                    sb += vs[b]
+                    no += 1
+            base = sb / max(no, 1)
+            # mean shift (first step with the float32 centre, as in the reference)
+            m = np.float64(f4(mj))
+            W = 0.0
+            S2 = 0.0
+            for _ in range(3):
+                W = 0.0
+                S1 = 0.0
+                S2 = 0.0
+                for b in range(nb):
+                    o = hw4 - abs(Bo[b] - m)
+                    if o < 0.0:
+                        o = 0.0
+                    elif o > 1.0:
+                        o = 1.0
+                    x = np.float64(v[k, i, b]) - base
+                    if x < 0.0:
+                        x = 0.0
+                    wt = o * x
+                    W += wt
+                    S1 += wt * Bo[b]
+                    S2 += wt * Bo[b] * Bo[b]
+                if W > 0:
+                    m = S1 / W
+            Wd = W if W > 0 else 1.0
+            cen[i] = m
+            Wr[i] = W
+            var[i] = S2 / Wd - m * m
+            ok[i] = good and W > 0.25 * thr
+        if n_good < max(4.0, 0.5 * n_use):
+            continue
+        n_ok = 0
+        for i in range(n_a):
+            if ok[i]:
+                n_ok += 1
+        if n_ok < 4:
+            continue
+        if n_ok >= 12:
+            vals = np.empty(n_ok)
+            q = 0
+            for i in range(n_a):
+                if ok[i]:
+                    vals[q] = var[i]
+                    q += 1
+            lim = 2.25 * np.median(vals) + 0.05
+            cap = n_ok // 3
+            c_ = 0
+            for i in range(n_a):
+                if ok[i]:
+                    if c_ < cap and var[i] > lim:
+                        ok[i] = False
+                        c_ += 1
+                    else:
+                        break
+            c_ = 0
+            for i in range(n_a - 1, -1, -1):
+                if ok[i]:
+                    if c_ < cap and var[i] > lim:
+                        ok[i] = False
+                        c_ += 1
+                    else:
+                        break
+            n_ok = 0
+            for i in range(n_a):
+                if ok[i]:
+                    n_ok += 1
+        Ag = np.empty(n_ok)
+        Bc = np.empty(n_ok)
+        Wg = np.empty(n_ok)
+        rows = np.empty(n_ok, np.int64)
+        q = 0
+        for i in range(n_a):
+            if ok[i]:
+                Ag[q] = A[k, i]
+                Bc[q] = bp[k, i] + cen[i]
+                Wg[q] = Wr[i]
+                rows[q] = i
+                q += 1
+        sel = np.empty(n_ok, np.bool_)
+        fitted, rr = _nb_poly_fit(Ag, Bc, Wg, coef[k], cov[k], sel)
+        if not fitted:
+            continue
+        st[k] = 1
+        first = -1
+        last = -1
+        nsel = 0
+        sv = 0.0
+        sa = 0.0
+        for q in range(n_ok):
+            if sel[q]:
+                if first < 0:
+                    first = q
+                last = q
+                nsel += 1
+                sv += var[rows[q]]
+                sa += peak[rows[q]]
+        geo[k, 0] = Ag[first]
+        geo[k, 1] = Ag[last]
+        geo[k, 2] = nsel
+        geo[k, 3] = math.sqrt(12.0 * max(sv / nsel, 0.0))
+        geo[k, 4] = sa / nsel
+        geo[k, 5] = math.sqrt(rr)
+
+
+@_njit
+def _nb_bilinear(img, x, y):
+    """One sample of :func:`_bilinear` (same clipping and arithmetic)."""
+    h, w = img.shape
+    x = min(max(x, 0.0), w - 1.001)
+    y = min(max(y, 0.0), h - 1.001)
+    xf = math.floor(x)
+    yf = math.floor(y)
+    fx, fy = x - xf, y - yf
+    i, j = int(yf), int(xf)
+    a = np.float64(img[i, j])
+    b = np.float64(img[i, j + 1])
+    c = np.float64(img[i + 1, j])
+    d = np.float64(img[i + 1, j + 1])
+    top = a + fx * (b - a)
+    return top + fy * ((c + fx * (d - c)) - top)
+
+
+@_njit
+def _nb_trace(r, px, py, dx, dy, thr, step, offs, max_len):
+    """Compiled :func:`_trace` (same steps)."""
+    h, w = r.shape
+    nv = offs.shape[0]
+    half = offs[nv - 1]
+    gauss = np.exp(-0.5 * (offs / half) ** 2)
+    v = np.empty(nv)
+    cap = int(max_len / step) + 2
+    pts = np.empty((cap, 2))
+    pts[0, 0], pts[0, 1] = px, py
+    n = 1
+    miss = 0
+    L = 0.0
+    while L < max_len and n < cap:
+        qx, qy = px + step * dx, py + step * dy
+        if not (1 <= qx < w - 2 and 1 <= qy < h - 2):
+            break
+        nx, ny = -dy, dx
+        tot = 0.0
+        for i in range(nv):
+            val = _nb_bilinear(r, qx + offs[i] * nx, qy + offs[i] * ny) - thr
+            v[i] = val if val > 0.0 else 0.0
+            tot += v[i]
+        if not tot > 0:
+            miss += 1
+            if miss > 2:
+                break
+            px, py = qx, qy
+            L += step
+            continue
+        miss = 0
+        j = 0
+        best = -1.0
+        for i in range(nv):
+            g = v[i] * gauss[i]
+            if g > best:
+                best = g
+                j = i
+        lo, hi = j, j
+        while lo > 0 and v[lo - 1] > 0:
+            lo -= 1
+        while hi < nv - 1 and v[hi + 1] > 0:
+            hi += 1
+        sw = 0.0
+        swo = 0.0
+        for i in range(lo, hi + 1):
+            sw += v[i]
+            swo += v[i] * offs[i]
+        c = swo / sw
+        qx, qy = qx + c * nx, qy + c * ny
+        ex, ey = qx - px, qy - py
+        ne = math.hypot(ex, ey)
+        dx, dy = 0.5 * dx + 0.5 * ex / ne, 0.5 * dy + 0.5 * ey / ne
+        nd = math.hypot(dx, dy)
+        dx, dy = dx / nd, dy / nd
+        px, py = qx, qy
+        L += step
+        pts[n, 0], pts[n, 1] = px, py
+        n += 1
+    return pts[:n].copy()
+
+
 # --------------------------------------------------------------------------- fitting
 def _fit_piece(ridge, x0, y0, origin, t, pred, a_lo, a_hi, band, app, exclude=(),
                centred=False):
@@ -561,6 +1048,9 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0, groups=N
     n_a = max(n_k)
     Bo = np.arange(-band, band + 1e-9, 0.5)
     nb = len(Bo)
+    if USE_COMPILED:
+        return _fit_pieces_compiled(ridge, x0, y0, specs, live, grp, das, n_k, Bo, band, app,
+                                    centred, out)
     step = np.arange(n_a, dtype=float)
     A = np.array([sp[3] for sp in specs])[:, None] + step[None, :] * np.array(das)[:, None]
     valid = A <= np.array([sp[4] for sp in specs])[:, None] + 1e-9
@@ -584,43 +1074,39 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0, groups=N
     v -= np.float32(app.base)
     h, w = ridge.shape
     inside = (cx >= band) & (cx <= w - 1 - band) & (cy >= band) & (cy <= h - 1 - band)
-    # 5-row running mean along the film (for the peaks and the row backgrounds)
-    cs = np.empty((K, n_a + 1, nb), v.dtype)
-    cs[:, 0] = 0.0
-    np.cumsum(v, axis=1, out=cs[:, 1:])
+    # 5-row running mean along the film (for the peaks and the row backgrounds): rows
+    # lo..hi-1 of the piece's group
     ii = np.arange(n_a)
-    if len(set(grp)) == 1:
-        kk = min(2, (n_a - 1) // 2)
-        lo = np.maximum(ii - kk, 0)
-        hi = np.minimum(ii + kk + 1, n_a)
-        vs = (cs[:, hi] - cs[:, lo]) / (hi - lo)[None, :, None]
-    else:
-        lo = np.empty((K, n_a), int)
-        hi = np.empty((K, n_a), int)
-        for g in set(grp):
-            rows = [k for k in range(K) if grp[k] == g]
-            ng = max(n_k[k] for k in rows)
-            kk = min(2, (ng - 1) // 2)
-            lo[rows] = np.minimum(np.maximum(ii - kk, 0), ng)
-            hi[rows] = np.minimum(ii + kk + 1, ng)
-        kx = np.arange(K)[:, None]
-        vs = (cs[kx, hi] - cs[kx, lo]) / np.maximum(hi - lo, 1)[:, :, None]
+    lo = np.empty((K, n_a), np.int64)
+    hi = np.empty((K, n_a), np.int64)
+    for g in set(grp):
+        rows = [k for k in range(K) if grp[k] == g]
+        ng = max(n_k[k] for k in rows)
+        kk = min(2, (ng - 1) // 2)
+        lo[rows] = np.minimum(np.maximum(ii - kk, 0), ng)
+        hi[rows] = np.minimum(ii + kk + 1, ng)
     hw = 0.5 * app.width_px + 1.5
     cen_k = np.array([bool(sp[6]) if len(sp) > 6 else bool(centred) for sp in specs])
-    j = np.argmax(vs, axis=2)
-    peak = vs.max(axis=2)
-    if cen_k.any():
-        j0 = int(np.argmin(np.abs(Bo)))
-        win = np.nonzero(np.abs(Bo) <= hw)[0]
-        pk0 = vs[:, :, win[0]:win[-1] + 1].max(axis=2)
-        j = np.where(cen_k[:, None], j0, j)
-        peak = np.where(cen_k[:, None], pk0, peak)
+    j0 = int(np.argmin(np.abs(Bo)))
+    win = np.nonzero(np.abs(Bo) <= hw)[0]
     usable = inside & valid
     for k, sp in enumerate(specs):
         if sp[5] is not None:
             q, rr = sp[5]
             usable[k] &= (cx[k] + x0 - q[0]) ** 2 + (cy[k] + y0 - q[1]) ** 2 > rr * rr
     thr = app.threshold - app.base
+    # numpy reference (same numbers)
+    cs = np.empty((K, n_a + 1, nb), v.dtype)
+    cs[:, 0] = 0.0
+    np.cumsum(v, axis=1, out=cs[:, 1:])
+    kx = np.arange(K)[:, None]
+    vs = (cs[kx, hi] - cs[kx, lo]) / np.maximum(hi - lo, 1)[:, :, None]
+    j = np.argmax(vs, axis=2)
+    peak = vs.max(axis=2)
+    if cen_k.any():
+        pk0 = vs[:, :, win[0]:win[-1] + 1].max(axis=2)
+        j = np.where(cen_k[:, None], j0, j)
+        peak = np.where(cen_k[:, None], pk0, peak)
     good = usable & (peak > thr)
     mj = Bo[j]
     outer = np.abs(Bo[None, None, :] - mj[:, :, None]) > hw + 1.5
@@ -691,6 +1177,120 @@ def _trim_swollen(ok: np.ndarray, var: np.ndarray) -> np.ndarray:
     if hi:
         out[idx[n - hi:]] = False
     return out
+
+
+@functools.lru_cache(maxsize=256)
+def _row_ranges(grp, n_k, n_a):
+    """Running-mean row ranges ``lo..hi-1`` (5 rows, within the piece's group); ``grp`` and
+    ``n_k`` tuples. Cached (read-only arrays): the same few layouts recur every frame."""
+    K = len(grp)
+    ii = np.arange(n_a)
+    lo = np.empty((K, n_a), np.int64)
+    hi = np.empty((K, n_a), np.int64)
+    for g in set(grp):
+        rows = [k for k in range(K) if grp[k] == g]
+        ng = max(n_k[k] for k in rows)
+        kk = min(2, (ng - 1) // 2)
+        lo[rows] = np.minimum(np.maximum(ii - kk, 0), ng)
+        hi[rows] = np.minimum(ii + kk + 1, ng)
+    lo.setflags(write=False)
+    hi.setflags(write=False)
+    return lo, hi
+
+
+def _fit_pieces_compiled(ridge, x0, y0, specs, live, grp, das, n_k, Bo, band, app, centred,
+                         out):
+    """:func:`_fit_pieces` with the grid, row analysis and fits compiled (same numbers)."""
+    import cv2
+
+    K = len(specs)
+    n_a = max(n_k)
+    nb = len(Bo)
+    par = np.zeros((K, 14))
+    for k, sp in enumerate(specs):
+        c = sp[2]
+        ex_ = sp[5]
+        par[k, 0:2] = sp[0]
+        par[k, 2:4] = sp[1]
+        par[k, 4:4 + len(c)] = c
+        par[k, 8] = sp[3]
+        par[k, 9] = sp[4]
+        par[k, 10] = das[k]
+        if ex_ is not None:
+            par[k, 11:13] = ex_[0]
+            par[k, 13] = ex_[1]
+        else:
+            par[k, 13] = -1.0
+    h, w = ridge.shape
+    X, Y, A, bp, usable = _nb_grid(par, n_a, Bo, float(x0), float(y0), float(band), h, w)
+    v = cv2.remap(ridge, X, Y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                  borderValue=float(app.base))
+    v = v.reshape(K, n_a, nb)
+    v -= np.float32(app.base)
+    lo, hi = _row_ranges(tuple(grp), tuple(n_k), n_a)
+    hw = 0.5 * app.width_px + 1.5
+    cen_k = np.array([bool(sp[6]) if len(sp) > 6 else bool(centred) for sp in specs])
+    j0, w0, w1 = _centre_window(float(band), float(hw))
+    st = np.zeros(K, np.int64)
+    coef = np.zeros((K, NC))
+    cov = np.zeros((K, NC, NC))
+    geo = np.zeros((K, 6))
+    _nb_pieces(v, Bo, lo, hi, cen_k, j0, w0, w1, usable,
+               float(app.threshold - app.base), float(hw), A, bp, st, coef, cov, geo)
+    for k, sp in enumerate(specs):
+        if st[k]:
+            g = geo[k]
+            out[live[k]] = BranchFit(
+                origin=np.array(sp[0], float), t=np.array(sp[1], float), coef=coef[k],
+                cov=cov[k], a_lo=float(g[0]), a_hi=float(g[1]), n_bins=int(g[2]),
+                width_px=float(g[3]), amplitude=float(g[4]) + app.base, rms_px=float(g[5]))
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _centre_window(band: float, hw: float) -> tuple[int, int, int]:
+    """Centre sample and the samples within ``hw`` of it on the grid ``arange(-band, band,
+    0.5)`` (as the numpy reference finds them)."""
+    Bo = np.arange(-band, band + 1e-9, 0.5)
+    win = np.nonzero(np.abs(Bo) <= hw)[0]
+    return int(np.argmin(np.abs(Bo))), int(win[0]), int(win[-1])
+
+
+@_njit
+def _nb_grid(par, n_a, Bo, x0, y0, band, h, w):
+    """Sampling grid of :func:`_fit_pieces` (same arithmetic as the numpy reference)."""
+    K = par.shape[0]
+    nb = Bo.shape[0]
+    X = np.empty((K * n_a, nb), np.float32)
+    Y = np.empty((K * n_a, nb), np.float32)
+    A = np.empty((K, n_a))
+    bp = np.empty((K, n_a))
+    usable = np.empty((K, n_a), np.bool_)
+    for k in range(K):
+        ox, oy = par[k, 0] - x0, par[k, 1] - y0
+        tx, ty = par[k, 2], par[k, 3]
+        nx, ny = -ty, tx
+        c0, c1, c2, c3 = par[k, 4], par[k, 5], par[k, 6], par[k, 7]
+        rr = par[k, 13]
+        for i in range(n_a):
+            a = par[k, 8] + i * par[k, 10]
+            b = c0 + a * (c1 + a * (c2 + a * c3))
+            cx = ox + a * tx + b * nx
+            cy = oy + a * ty + b * ny
+            A[k, i] = a
+            bp[k, i] = b
+            u = (a <= par[k, 9] + 1e-9 and cx >= band and cx <= w - 1 - band and cy >= band
+                 and cy <= h - 1 - band)
+            if u and rr >= 0.0:
+                dx = cx + x0 - par[k, 11]
+                dy = cy + y0 - par[k, 12]
+                u = dx * dx + dy * dy > rr * rr
+            usable[k, i] = u
+            r = k * n_a + i
+            for j in range(nb):
+                X[r, j] = cx + Bo[j] * nx
+                Y[r, j] = cy + Bo[j] * ny
+    return X, Y, A, bp, usable
 
 
 def _nested_cholesky(G, D):
@@ -841,6 +1441,12 @@ def _solve_vertex(fits, x0, floor_var=1e-4):
     fits = [f for f in fits if f is not None]
     if len(fits) < 2:
         return None, None
+    if USE_COMPILED:
+        out = np.empty(6)
+        if not _nb_solve_vertex(np.stack([f.packed for f in fits]), float(x0[0]),
+                                float(x0[1]), float(floor_var), out):
+            return None, None
+        return out[:2].copy(), out[2:].reshape(2, 2).copy()
     x, y = float(x0[0]), float(x0[1])
     pars = [(float(f.origin[0]), float(f.origin[1]), float(f.t[0]), float(f.t[1]),
              f.coef.tolist(), f.cov.tolist()) for f in fits]
@@ -879,6 +1485,52 @@ def _solve_vertex(fits, x0, floor_var=1e-4):
     return np.array([x, y]), cov
 
 
+@_njit
+def _nb_solve_vertex(P, x, y, floor_var, out):
+    """Compiled :func:`_solve_vertex` (same iteration); ``P`` rows are
+    :attr:`BranchFit.packed`. Writes ``(x, y, cov.ravel())`` to ``out``; False if singular."""
+    s11 = s12 = s22 = 0.0
+    det = 0.0
+    for _ in range(10):
+        s11 = s12 = s22 = g1 = g2 = 0.0
+        for q in range(P.shape[0]):
+            ox, oy, tx, ty = P[q, 0], P[q, 1], P[q, 2], P[q, 3]
+            c0, c1, c2, c3 = P[q, 4], P[q, 5], P[q, 6], P[q, 7]
+            dx, dy = x - ox, y - oy
+            a = dx * tx + dy * ty
+            b = -dx * ty + dy * tx
+            r = b - (c0 + a * (c1 + a * (c2 + a * c3)))
+            sl = c1 + a * (2.0 * c2 + 3.0 * a * c3)
+            jx, jy = -ty - sl * tx, tx - sl * ty
+            a2 = a * a
+            a3 = a2 * a
+            var = 0.0
+            for i in range(4):
+                vi = 1.0 if i == 0 else a if i == 1 else a2 if i == 2 else a3
+                o = 8 + 4 * i
+                var += vi * (P[q, o] + a * P[q, o + 1] + a2 * P[q, o + 2] + a3 * P[q, o + 3])
+            wgt = 1.0 / (max(var, 0.0) + floor_var)
+            s11 += wgt * jx * jx
+            s12 += wgt * jx * jy
+            s22 += wgt * jy * jy
+            g1 += wgt * jx * r
+            g2 += wgt * jy * r
+        det = s11 * s22 - s12 * s12
+        if not det > 1e-12 * (s11 + s22) ** 2:
+            return False
+        ddx = -(s22 * g1 - s12 * g2) / det
+        ddy = -(-s12 * g1 + s11 * g2) / det
+        x += ddx
+        y += ddy
+        if ddx * ddx + ddy * ddy < 1e-10:
+            break
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return False
+    out[0], out[1] = x, y
+    out[2], out[3], out[4], out[5] = s22 / det, -s12 / det, -s12 / det, s11 / det
+    return True
+
+
 @dataclass(frozen=True)
 class _Prior:
     phase: str
@@ -912,12 +1564,47 @@ def _prior_from_detection(prior: Detection, before: Detection | None, app: Appea
         a, _ = f.local(prior.vertices[vidx[k]])
         tang[k] = f.tangent_at(a)
         curv[k] = f.coef[2]
-    move = 0.0 if before is None or not before.found else float(
-        np.max(np.linalg.norm(prior.vertices - before.vertices, axis=1)))
+    if before is None or not before.found:
+        move = 0.0
+    else:
+        d = (prior.vertices - before.vertices).tolist()
+        move = max(math.hypot(*d[0]), math.hypot(*d[1]))
     tol = max(2.0 * app.width_px + 2.0, 4.0) + 0.5 * move
     stable = bool(math.isfinite(prior.pred_err_px)
                   and prior.pred_err_px < 0.15 * (0.5 * app.width_px + 5.0))
     return _Prior(prior.phase, V, tang, curv, tol, stable)
+
+
+def _first_meeting(p, q, d):
+    """Indices ``(i, j)`` of the first points of traces ``p`` and ``q`` closer than ``d``:
+    the pair minimising ``max(i, j)`` (then the first such in row-major order); ``(-1, -1)``
+    if none."""
+    if USE_COMPILED:
+        i, j = _nb_first_meeting(np.ascontiguousarray(p, float), np.ascontiguousarray(q, float),
+                                 float(d))
+        return int(i), int(j)
+    D = np.linalg.norm(p[:, None, :] - q[None, :, :], axis=2)
+    ii, jj = np.nonzero(D < d)
+    if not ii.size:
+        return -1, -1
+    k = int(np.argmin(np.maximum(ii, jj)))
+    return int(ii[k]), int(jj[k])
+
+
+@_njit
+def _nb_first_meeting(p, q, d):
+    bi, bj, best = -1, -1, p.shape[0] + q.shape[0] + 1
+    for i in range(p.shape[0]):
+        if i >= best:
+            break
+        for j in range(q.shape[0]):
+            if max(i, j) >= best:
+                if j >= i:
+                    break
+                continue
+            if math.hypot(p[i, 0] - q[j, 0], p[i, 1] - q[j, 1]) < d:
+                bi, bj, best = i, j, max(i, j)
+    return bi, bj
 
 
 def _init_prior(frame, cal, app, ex):
@@ -948,12 +1635,10 @@ def _init_prior(frame, cal, app, ex):
     at = np.zeros((4, 4), dtype=int)
     for i in range(4):
         for j in range(i + 1, 4):
-            D = np.linalg.norm(traces[i][:, None, :] - traces[j][None, :, :], axis=2)
-            ii, jj = np.nonzero(D < merge_d)
-            if ii.size:
-                q = int(np.argmin(np.maximum(ii, jj)))
-                first[i, j] = first[j, i] = max(ii[q], jj[q])
-                at[i, j], at[j, i] = ii[q], jj[q]
+            ii, jj = _first_meeting(traces[i], traces[j], merge_d)
+            if ii >= 0:
+                first[i, j] = first[j, i] = max(ii, jj)
+                at[i, j], at[j, i] = ii, jj
     partner = np.argmin(first, axis=1)
     if not np.all(np.isfinite(first[np.arange(4), partner])):
         return None
@@ -1206,7 +1891,8 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
                 tang[k] = f.tangent_at(a)
                 curv[k] = f.coef[2]
     # outputs
-    perr = float(np.max(np.linalg.norm(V - V_pred, axis=1)))
+    dv = (V - V_pred).tolist()
+    perr = max(math.hypot(*dv[0]), math.hypot(*dv[1]))
     flags = []
     if phase == "pre":
         flags.append("pre_t1")

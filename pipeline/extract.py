@@ -220,7 +220,9 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                     P = P_prev = None
                 else:
                     guess = P if P_prev is None else P + (P - P_prev)
-                    P_prev, P = P, track_pins(img, guess, cal.pin_radius_px, n_iter=1)
+                    # only the sliding pair moves; the fixed pins stay where they were found
+                    P_prev, P = P, track_pins(img, guess, cal.pin_radius_px, n_iter=1,
+                                              which=(2, 3))
                     flag_pins = True
                     if np.max(np.linalg.norm(P - guess, axis=1)) > cal.pin_radius_px:
                         # lost (fast rod, small pins): find them again

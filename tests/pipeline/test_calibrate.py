@@ -113,3 +113,25 @@ def test_scale_calibration():
     assert c.w == pytest.approx(1.75) and not c.has_pins
     with pytest.raises(InputError, match="scale"):
         cal.calibration_from_scale(-1.0)
+
+
+@pytest.mark.parametrize("look", ["backlit", "reflected"])
+def test_compiled_pin_refinement_equals_reference(look, monkeypatch):
+    """The compiled refinement round gives the numpy reference's centre and radius (to
+    round-off), from the true centre and from 2 px off it."""
+    from pipeline import detect as de
+
+    if de._numba is None:
+        pytest.skip("numba not installed: only the reference path exists")
+    img, meta = _frame(look, width_px=480, noise=0.005)
+    truth = np.array(meta["pins_px"])
+    r0 = sy.LOOKS[look].pin_radius_d1 * meta["px_per_d1"]
+    for k in range(4):
+        for start in (truth[k], truth[k] + [2.0, -1.5]):
+            monkeypatch.setattr(de, "USE_COMPILED", True)
+            a = cal.refine_pin(img, start, r0)
+            monkeypatch.setattr(de, "USE_COMPILED", False)
+            b = cal.refine_pin(img, start, r0)
+            np.testing.assert_allclose(a[0], b[0], atol=1e-9)
+            assert a[1] == pytest.approx(b[1], abs=1e-9)
+            assert np.linalg.norm(a[0] - truth[k]) < 0.15

@@ -254,6 +254,7 @@ def test_swollen_junction_is_trimmed(monkeypatch):
 
     assert np.max(np.abs(errors())) < 0.3
     monkeypatch.setattr(de, "_trim_swollen", lambda ok, var: ok)
+    monkeypatch.setattr(de, "USE_COMPILED", False)  # the compiled kernel trims inline
     assert np.max(np.abs(errors())) > 0.3
 
 
@@ -266,3 +267,82 @@ def test_trim_swollen_ends_only():
     got = de._trim_swollen(ok, var)
     assert not got[:3].any() and not got[-2:].any() and got[3:28].all()
     assert de._trim_swollen(ok[:8], var[:8]).all()  # too few rows: unchanged
+
+
+@pytest.fixture
+def reference_path(monkeypatch):
+    """Run a block with the numpy reference instead of the compiled kernels."""
+    def switch(on: bool):
+        monkeypatch.setattr(de, "USE_COMPILED", not on)
+    return switch
+
+
+def test_compiled_kernels_equal_reference(reference_path):
+    """The numba kernels (row analysis + fits, grid, trimming, vertex solve, ridge tracing,
+    first meeting of traces) give the numpy reference's numbers to round-off."""
+    if de._numba is None:
+        pytest.skip("numba not installed: only the reference path exists")
+    truth, fr, c, app = _setup(sy.demo_shapes(bow=0.1), [0.05, 0.06], width_px=480,
+                               noise=0.01)
+    d = de.detect_frame(fr[0], c, app)
+    assert d.phase == "post"
+    V = d.vertices
+    r, x0, y0 = de.ridge_image(fr[1], app)
+    specs = []
+    for k in range(4):
+        f = d.branches[k]
+        a_v, _ = f.local(V[(0, 0, 1, 1)[k]])
+        specs.append((f.origin, f.t, tuple(f.coef), app.a_min + a_v, app.a_min + a_v + 40.0,
+                      (V[1 - (0, 0, 1, 1)[k]], app.a_min), k % 2 == 0))
+    Lp = float(np.linalg.norm(V[1] - V[0]))
+    specs.append((V[0], (V[1] - V[0]) / Lp, (0.0, 0.0, 0.0), app.a_min, Lp - app.a_min, None,
+                  False, 1.5))
+    band = 0.5 * app.width_px + 5.0
+    got = {}
+    for ref in (False, True):
+        reference_path(ref)
+        fits = de._fit_pieces(r, x0, y0, specs, band, app, groups=(0, 0, 0, 0, 1))
+        wide = de._fit_pieces(r, x0, y0, specs[:4], 2 * band, app)
+        vx = [de._solve_vertex([fits[0], fits[1], fits[4]], V[0]),
+              de._solve_vertex([fits[2], fits[3]], V[1])]
+        tr = [de._trace_from_pin(r, c, k, app.threshold, width_guess=app.width_px,
+                                 max_len=200.0) for k in range(4)]
+        meet = de._first_meeting(tr[0], tr[1], 1.5 * app.width_px + 2.0)
+        got[ref] = (fits + wide, vx, tr, meet)
+    (fa, va, ta, ma), (fb, vb, tb, mb) = got[False], got[True]
+    for a, b in zip(fa, fb, strict=True):
+        assert a is not None and b is not None
+        assert (a.n_bins, a.a_lo, a.a_hi) == (b.n_bins, b.a_lo, b.a_hi)
+        np.testing.assert_allclose(a.coef, b.coef, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(a.cov, b.cov, rtol=1e-4, atol=1e-14)
+        np.testing.assert_allclose([a.width_px, a.amplitude, a.rms_px],
+                                   [b.width_px, b.amplitude, b.rms_px], rtol=1e-5)
+    for (xa, ca), (xb, cb) in zip(va, vb, strict=True):
+        np.testing.assert_allclose(xa, xb, atol=1e-6)
+        np.testing.assert_allclose(ca, cb, rtol=1e-4)
+    for a, b in zip(ta, tb, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert ma == mb and ma[0] >= 0
+
+
+def test_first_meeting_matches_reference(reference_path):
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        p = np.cumsum(rng.normal(size=(int(rng.integers(1, 50)), 2)), axis=0)
+        q = np.cumsum(rng.normal(size=(int(rng.integers(1, 50)), 2)), axis=0) + 3 * rng.normal(
+            size=2)
+        d = float(rng.uniform(0.2, 3.0))
+        reference_path(False)
+        a = de._first_meeting(p, q, d)
+        reference_path(True)
+        assert a == de._first_meeting(p, q, d)
+
+
+def test_median_mad_histogram_is_exact():
+    rng = np.random.default_rng(1)
+    for dt, top in ((np.uint8, 255), (np.uint16, 4000)):
+        for n in (1, 2, 7, 1000, 1001):
+            a = rng.integers(0, top, size=n).astype(dt)
+            assert de._median_mad(a) == de._median_mad(a.astype(np.float32))
+            np.testing.assert_allclose(de._int_percentiles(a, (0.1, 50, 99.9)),
+                                       np.percentile(a, [0.1, 50, 99.9]), rtol=0, atol=1e-9)

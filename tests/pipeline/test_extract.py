@@ -181,3 +181,22 @@ def test_no_early_bias_on_curved_fast_films():
     truth = pd.read_csv(str(path) + ".truth.csv")
     b10, b20 = early_post_t1_bias(res.table, truth)
     assert abs(b10) < 0.05 and abs(b20) < 0.05, (b10, b20)
+
+
+def test_compiled_and_reference_tables_agree(video, monkeypatch):
+    """A whole video with the compiled kernels and with the numpy reference: same rows, flags
+    and T1; l1 equal to round-off amplified by the tracking (a discrete choice such as the
+    polynomial degree may flip on a frame): within 0.02 px."""
+    from pipeline import detect as de
+
+    if de._numba is None:
+        pytest.skip("numba not installed: only the reference path exists")
+    path, _ = video
+    monkeypatch.setattr(de, "USE_COMPILED", True)
+    a = extract(path, keep_detections=False)
+    monkeypatch.setattr(de, "USE_COMPILED", False)
+    b = extract(path, keep_detections=False)
+    assert a.t1.frame == b.t1.frame
+    assert list(a.table["flags"]) == list(b.table["flags"])
+    np.testing.assert_array_equal(a.table["ok"], b.table["ok"])
+    np.testing.assert_allclose(a.table["l1_px"], b.table["l1_px"], atol=0.02, equal_nan=True)
