@@ -857,7 +857,6 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
     if not res.success:
         return _failed(model, method, "least squares did not converge: " + "; ".join(tried),
                        inputs, runs)
-
     best = res.params
     var_names = list(res.var_names)
     cov = res.covar if getattr(res, "covar", None) is not None else None
@@ -1135,6 +1134,22 @@ def _make_surrogate(model, w, l0, sim_params, bounds, surrogate, cache_dir, prog
         raise InputError(str(exc), "simulator options") from None
 
 
+WEIGHTS = ("uniform", "errors")
+
+
+def _weights(weights: str, sigma: np.ndarray | None, where: str) -> np.ndarray | None:
+    if weights not in WEIGHTS:
+        raise InputError(f"unknown weights {weights!r}", "--weights",
+                         "choose uniform or errors")
+    if weights == "uniform":
+        return None
+    if sigma is None:
+        raise InputError("weights='errors' needs per-point errors, but the data have no usable "
+                         "l1_err_m (or l1_err_px with a scale) column", where,
+                         "add the column or use --weights uniform")
+    return sigma
+
+
 def _common_checks(model, method, criterion, gamma_eq):
     from .surrogate import SHAPE_PARAMS
 
@@ -1161,7 +1176,7 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
            bounds: Mapping | None = None, start: Mapping | None = None,
            region_n: int = 9, surrogate=None, cache_dir=None, where: str = "data",
            progress: bool = False, t0_window_s: float | None = None,
-           w_snap: float = W_SNAP) -> FitResult:
+           w_snap: float = W_SNAP, weights: str = "uniform") -> FitResult:
     r"""Fit the simulated l1(t) to one measured run.
 
     Parameters
@@ -1212,6 +1227,15 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
     w_snap : float
         Relative grid for ``w`` (:func:`snap_w`; 0 = simulate at ``w`` exactly). The ``w``
         simulated is recorded as ``inputs["w_simulated"]``.
+    weights : {"uniform", "errors"}
+        ``"uniform"`` (default): every frame weighs the same and the noise level comes from
+        the residuals (covariance scaled by the reduced chi-square). ``"errors"``: weighted
+        least squares with the ``l1_err_m`` column (rows without it: an error). Why uniform
+        by default: stage one's per-frame errors are statistical (propagated from the vertex
+        fits) and miss its shape-model error; on the bundled SYNTHETIC videos they understate
+        the true error by 1.5-3x while the films move fast, and weighting by them moved the
+        fitted lambda by +2.5 % (SDS) and +7 % (BLG) against uniform weights
+        (``docs/fitting.md``).
 
     Returns
     -------
@@ -1228,12 +1252,13 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
     d1 = _check_positive("d1", d1_m, "--d1")
     w = _check_positive("w", w, "--d2/--d1")
     t, y, sigma, scale, unit, n_drop, pl = _prepare(table, d1_m=d1, w=w, where=where)
+    sigma = _weights(weights, sigma, where)
     sur = _make_surrogate(key, w, l0, sim_params, bounds, surrogate, cache_dir, progress,
                           w_snap)
     run = _Run(t=t, y=y, sigma=sigma, scale=scale, unit=unit, d1_m=d1, w=w, surrogate=sur,
                n_dropped=n_drop, plateau=pl)
     inputs = {"gamma_eq": g, "d1_m": d1, "w": w, "l0": float(l0), "criterion": crit,
-              "t0_window_s": t0_window_s, "w_simulated": sur.geometry.w,
+              "t0_window_s": t0_window_s, "w_simulated": sur.geometry.w, "weights": weights,
               "model": key, "method": method, "sim_params": dict(sim_params or {}),
               "bounds": dict(sur.bounds), "n_rows_dropped": n_drop,
               "plateau": {"value": pl.value, "stderr": pl.stderr, "is_flat": pl.is_flat,
@@ -1260,7 +1285,7 @@ def fit_global(tables: Sequence, *, ws: Sequence[float], gamma_eq: float,
                bounds: Mapping | None = None, start: Mapping | None = None,
                region_n: int = 9, cache_dir=None, where: Sequence[str] | None = None,
                progress: bool = False, t0_window_s: float | None = None,
-               w_snap: float = W_SNAP) -> FitResult:
+               w_snap: float = W_SNAP, weights: str = "uniform") -> FitResult:
     r"""Fit several runs of one solution (different ``w = d2/d1``) with shared λ, μ̂ and Ê.
 
     Each run keeps its own T1 offset ``t0_s_<i>`` and final length ``l1_final_m_<i>``; the
@@ -1281,13 +1306,14 @@ def fit_global(tables: Sequence, *, ws: Sequence[float], gamma_eq: float,
         wi = _check_positive("w", ws[i], names[i])
         t, y, sigma, scale, unit, n_drop, pl = _prepare(tables[i], d1_m=d1, w=wi,
                                                         where=names[i])
+        sigma = _weights(weights, sigma, names[i])
         sur = _make_surrogate(key, wi, l0, sim_params, bounds, None, cache_dir, progress,
                               w_snap)
         runs.append(_Run(t=t, y=y, sigma=sigma, scale=scale, unit=unit, d1_m=d1, w=wi,
                          surrogate=sur, n_dropped=n_drop, plateau=pl))
     inputs = {"gamma_eq": g, "d1_m": d1s, "w": list(map(float, ws)), "l0": float(l0),
               "w_simulated": [r.surrogate.geometry.w for r in runs],
-              "criterion": crit, "model": key, "method": "joint (global)",
+              "criterion": crit, "model": key, "method": "joint (global)", "weights": weights,
               "sim_params": dict(sim_params or {}), "bounds": dict(runs[0].surrogate.bounds),
               "runs": names, "versions": _versions()}
     return _run_fit(runs, model=key, method="joint", criterion=crit, gamma_eq=g, conf=conf,

@@ -78,6 +78,9 @@ RUN_OPTIONS = ("eq_tol", "t_max")
 
 _MEMORY: dict[tuple, NodeCurve] = {}
 
+#: Non-empty once worker processes failed to start in this process (see prefetch).
+_NO_PROCESSES: list[bool] = []
+
 #: Read-only node stores searched after ``<cache_dir>/nodes`` (see the module docstring).
 NODE_STORE_DIRS: list[Path] = [Path(__file__).resolve().parents[1] / "data" / "surrogate-nodes"]
 
@@ -433,10 +436,20 @@ class CurveSurrogate:
         # otherwise computed lazily, in this process, when first used
         mean = self.compute_s / self.n_runs if self.n_runs else None
         cheap = self.model == "ds" or (mean is not None and mean < 0.3)
-        if len(todo) < 2 or n < 2 or cheap or self._runner is not None:
+        if len(todo) < 2 or n < 2 or cheap or self._runner is not None or _NO_PROCESSES:
             return 0
-        outs = self._simulate_many([self.node_theta(k) for k in todo], n_workers=n,
-                                   progress=self.progress)
+        try:
+            outs = self._simulate_many([self.node_theta(k) for k in todo], n_workers=n,
+                                       progress=self.progress)
+        except RuntimeError as exc:
+            # typically a script without the `if __name__ == "__main__":` guard, whose spawned
+            # workers die on start-up: go on in this process (nodes are computed on use)
+            import warnings
+
+            _NO_PROCESSES.append(True)
+            warnings.warn(f"parallel node simulation unavailable ({exc}); computing surrogate "
+                          "nodes one by one in this process", RuntimeWarning, stacklevel=2)
+            return 0
         ran = 0
         for k, (res, cached, secs) in zip(todo, outs, strict=True):
             if isinstance(res, Exception):

@@ -59,6 +59,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--t0-window", dest="t0_window_s", type=float, default=None,
                         help="bound |t0| of the fitted T1-time offset, s (default: two frame "
                         "intervals; 0 fixes t0 = 0)")
+    parser.add_argument("--weights", default="uniform", choices=("uniform", "errors"),
+                        help="uniform (default: equal weights, noise from the residuals) or "
+                        "errors (weighted by the l1_err_m column; stage one's errors are "
+                        "statistical only and understate fast-moving frames)")
     parser.add_argument("--no-conf", action="store_true",
                         help="skip conf_interval and the confidence region (faster)")
     parser.add_argument("--region-n", type=int, default=9, help="profile grid points per axis")
@@ -141,7 +145,8 @@ def run(args: argparse.Namespace) -> int:
                 common = dict(gamma_eq=args.gamma_eq, d1_m=d1, w=w, l0=args.l0,
                               criterion=args.criterion, sim_params=sim_params,
                               cache_dir=cache, where=str(path),
-                              t0_window_s=args.t0_window_s)
+                              t0_window_s=args.t0_window_s,
+                              weights=getattr(args, "weights", "uniform"))
                 res = fit_l1(table, model=args.model, method=args.method,
                              conf=not args.no_conf, region_n=args.region_n, progress=True,
                              **common)
@@ -182,7 +187,8 @@ def run(args: argparse.Namespace) -> int:
                                  sim_params=sim_params, conf=not args.no_conf,
                                  region_n=args.region_n, cache_dir=cache,
                                  where=[n for n, *_ in loaded], progress=True,
-                                 t0_window_s=args.t0_window_s)
+                                 t0_window_s=args.t0_window_s,
+                                 weights=getattr(args, "weights", "uniform"))
                 write_report(res, tmp / "global", title="foamt1: global fit "
                              + ", ".join(n for n, *_ in loaded))
                 row.update(status="ok" if res.success else "fit failed", message=res.message,

@@ -43,6 +43,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "the bundled CSV (quicker; for checking the fit alone)")
     parser.add_argument("--method", default="joint", choices=("joint", "paper"),
                         help="fit method (default joint)")
+    parser.add_argument("--weights", default="uniform", choices=("uniform", "errors"),
+                        help="fit weights (default uniform; see foamt1 run --help)")
     parser.add_argument("--no-conf", action="store_true",
                         help="skip conf_interval and the confidence region (faster)")
     parser.add_argument("--region-n", type=int, default=7, help="profile grid points per axis")
@@ -135,7 +137,8 @@ def extraction_error(table, truth_csv: Path) -> dict:
 
 
 def run_solution(ex: dict, solution: str, *, input_kind: str, method: str, conf: bool,
-                 region_n: int, cache_dir, workdir: Path, progress: bool = True) -> dict:
+                 region_n: int, cache_dir, workdir: Path, progress: bool = True,
+                 weights: str = "uniform") -> dict:
     """Stage one (video) or CSV -> vfst fit -> vf fit, for one bundled example.
 
     Returns a dict with ``entry`` (:class:`pipeline.tables.Table1Entry`), ``table`` (the l1 table
@@ -152,7 +155,7 @@ def run_solution(ex: dict, solution: str, *, input_kind: str, method: str, conf:
     table, meta, overlay, notes, ns = _load(src, workdir, paper["gamma_eq"], paper["d1"])
     d1, w = _geometry(ns, meta, str(src))
     common = dict(gamma_eq=paper["gamma_eq"], d1_m=d1, w=w, criterion=paper["criterion"],
-                  cache_dir=cache_dir, where=str(src))
+                  cache_dir=cache_dir, where=str(src), weights=weights)
     fit = fit_l1(table, model="vfst", method=method, conf=conf, region_n=region_n,
                  progress=progress, **common)
     fit_vf = fit_l1(table, model="vf", method=method, conf=False, **common)
@@ -222,7 +225,8 @@ def run(args: argparse.Namespace) -> int:
             try:
                 r = run_solution(examples[sol], sol, input_kind=args.input_kind,
                                  method=args.method, conf=not args.no_conf,
-                                 region_n=args.region_n, cache_dir=cache, workdir=Path(work))
+                                 region_n=args.region_n, cache_dir=cache, workdir=Path(work),
+                                 weights=getattr(args, "weights", "uniform"))
             except InputError as exc:
                 failures[sol] = str(exc)
                 log.error("%s: %s", sol, exc)

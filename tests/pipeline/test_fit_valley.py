@@ -89,3 +89,27 @@ def test_tq_parametrisation_is_the_same_model(sur, curve):
         else:
             q.add(name, value=par.value)
     np.testing.assert_allclose(prob.residual(q), r1, rtol=0, atol=1e-14)
+
+
+def test_weights_option(sur, curve):
+    """uniform ignores l1_err_m; errors uses it (a frame with a huge error no longer pulls the
+    fit); errors without the column, or an unknown choice, is a clear InputError."""
+    from pipeline.errors import InputError
+
+    df, lf = curve
+    bad = df.copy()
+    k = 40
+    bad.loc[k, "l1_m"] += 0.05 * lf  # one outlier on the rise
+    bad["l1_err_m"] = 1e-4 * lf
+    bad.loc[k, "l1_err_m"] = 1.0  # ... declared as useless
+    kw = dict(gamma_eq=GAMMA, d1_m=D1, w=W, surrogate=sur, conf=False, start=TRUTH)
+    weighted = fitmod.fit_l1(bad, weights="errors", **kw)
+    uniform = fitmod.fit_l1(bad, weights="uniform", **kw)
+    assert weighted.inputs["weights"] == "errors" and uniform.inputs["weights"] == "uniform"
+    err_w = abs(weighted.values.loc["mu_hat", "value"] / TRUTH["mu_hat"] - 1)
+    err_u = abs(uniform.values.loc["mu_hat", "value"] / TRUTH["mu_hat"] - 1)
+    assert err_w < 1e-3 < err_u
+    with pytest.raises(InputError, match="l1_err_m"):
+        fitmod.fit_l1(df, weights="errors", **kw)
+    with pytest.raises(InputError, match="weights"):
+        fitmod.fit_l1(df, weights="poisson", **kw)
