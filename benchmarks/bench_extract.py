@@ -5,14 +5,23 @@ For each case a video is rendered by :mod:`pipeline.synthetic` (not timed), then
 
 * l1 RMS and max error over all post-T1 frames (px, and % of the final l1);
 * T1 frame error (frames) and sub-frame T1 error;
-* frames with l1 (``ok``) among the post-T1 frames.
+* frames with l1 (``ok``) among the post-T1 frames;
+* the mean SIGNED l1 error over the first 10 and the next 20 post-T1 frames (px): right after
+  the T1 the lateral films are most curved and the new film is short; a bias there (unlike
+  noise) biases the fitted relaxation time downstream.
+
+Besides the analytic looks, one case is a VF+ST simulation (SDS-like: mu_hat 0.336,
+E_hat 1.13, w = sqrt(3), T_lambda 31 ms, filmed at 1000 fps, 640 px wide), as in
+``data/make_examples.py``.
 
 Throughput: on the 640x480 videos, plain ``cv2.VideoCapture`` decoding of the same file is timed
-against the full extraction (median of 3 alternated runs), as wall-clock and as process CPU
+against the full extraction (median of 5 alternated runs), as wall-clock and as process CPU
 time (the CPU ratio is the robust figure on a shared machine; process CPU time includes the
-decoding thread). The 1-minute load average is printed with every case. The issue's targets:
-RMS <= 0.3 px and <= 0.5 % of final l1, no frame off by > 1.5 px, T1 within +-1 frame,
-throughput >= 50 %.
+decoding thread). The 1-minute load average is printed with every case. The one-off cost of
+a new process (numba's compiled kernels loaded from their cache, or compiled if the cache is
+cold) is measured separately, in a fresh interpreter: first extraction minus the second.
+The issue's targets: RMS <= 0.3 px and <= 0.5 % of final l1, no frame off by > 1.5 px, T1
+within +-1 frame, throughput >= 50 %.
 
 Usage: ``.venv/bin/python benchmarks/bench_extract.py [--quick]``.
 """
@@ -47,7 +56,27 @@ def cases(quick: bool):
         ("backlit 256 px 50 fps", dict(base, width_px=256, fps=50.0, n=60, tau_s=0.4)),
         ("backlit 1280 px 1000 fps", dict(base, width_px=1280, fps=1000.0, n=150, tau_s=0.03)),
     ]
+    out.append(("vfst SDS-like 640 1000 fps", dict(base, look="backlit", fps=1000.0,
+                                                  vfst=True, rotation_deg=2.0)))
     return out[:2] if quick else out
+
+
+def vfst_shapes(fps: float):
+    """VF+ST film shapes (SDS-like) at the frame times, and the times (s)."""
+    import math
+
+    from pipeline.synthetic import snapshots_at
+    from simulator import Geometry, Params, simulate
+
+    T = 0.031  # T_lambda (s)
+    geom = Geometry.symmetric(math.sqrt(3.0), 0.05)
+    times_s = (np.arange(int(math.ceil(6 * T * fps))) + 0.43) / fps
+    tau = times_s / T
+    res = simulate("vfst", Params(E_hat=1.13, mu_hat=0.336), geom, snapshot_times=tau,
+                   t_max=float(tau[-1]) * 1.5 + 50)
+    if not res.success:
+        raise RuntimeError(f"vfst simulation failed: {res.message}")
+    return snapshots_at(res, tau), times_s, geom.pins
 
 
 def render(tmp: Path, name: str, c: dict):
@@ -56,8 +85,13 @@ def render(tmp: Path, name: str, c: dict):
     ext = ".mp4" if c["codec"] == "mp4v" else ".avi"
     path = tmp / (name.split()[0] + f"_{c['width_px']}_{int(c['fps'])}_synthetic{ext}")
     fps = c["fps"]
-    t = (np.arange(c["n"]) + 0.37) / fps  # T1 between two frames
     opts = {k: c[k] for k in ("look", "width_px", "rotation_deg", "perspective") if k in c}
+    if c.get("vfst"):
+        shapes, t, pins = vfst_shapes(fps)
+        sy.render_experiment(shapes, t, path=path, fps=fps, codec=c["codec"],
+                             pre_t1_s=20 / fps, seed=3, pins=pins, **opts)
+        return path
+    t = (np.arange(c["n"]) + 0.37) / fps  # T1 between two frames
     sy.render_experiment(sy.demo_shapes(tau_s=c["tau_s"], bow=0.08), t, path=path, fps=fps,
                          codec=c["codec"], pre_t1_s=10 / fps, seed=7, **opts)
     return path
@@ -75,6 +109,8 @@ def score(path: Path, res) -> dict:
     lf = float(tr["l1_m"].dropna().iloc[-1])
     fin = np.isfinite(e)
     return {
+        "bias_first10_px": float(np.nanmean(e[:10])),
+        "bias_next20_px": float(np.nanmean(e[10:30])),
         "n_post": int(post.sum()), "n_ok": int(m["ok"].to_numpy()[post].sum()),
         "rms_px": float(np.sqrt(np.mean(e[fin] ** 2))) if fin.any() else math.nan,
         "max_px": float(np.max(np.abs(e[fin]))) if fin.any() else math.nan,
@@ -115,6 +151,7 @@ def main(argv) -> int:
     quick = "--quick" in argv
     print(f"python {platform.python_version()}, {platform.machine()}; all videos SYNTHETIC")
     rows = []
+    cold = None
     with tempfile.TemporaryDirectory(prefix="foamt1-bench-") as td:
         tmp = Path(td)
         for name, c in cases(quick):
@@ -125,7 +162,7 @@ def main(argv) -> int:
                  1e3 * cpu / len(res.table)}
             if c["width_px"] == 640:
                 dw, dc, ew, ec = [], [], [], []
-                for _ in range(3):
+                for _ in range(5):
                     a, b, n = decode_only(path)
                     dw.append(a)
                     dc.append(b)
@@ -141,8 +178,10 @@ def main(argv) -> int:
             r["load_avg_1min"] = os.getloadavg()[0]
             rows.append(r)
             print(json.dumps(r), flush=True)
+            if name.startswith("backlit 640"):
+                cold = cold_start(path)
         for extra in (ROOT / "data" / "sds" / "sds_synthetic.avi",
-                      ROOT / "data" / "blg" / "blg_synthetic.mp4"):
+                      ROOT / "data" / "blg" / "blg_synthetic.avi"):
             if extra.exists() and not quick:
                 wall, cpu, res = timed_extract(extra)
                 r = {"case": f"bundled vfst {extra.name}", **score(extra, res),
@@ -152,9 +191,10 @@ def main(argv) -> int:
                 rows.append(r)
                 print(json.dumps(r), flush=True)
     print("\n| case | post-T1 frames ok | RMS px | max px | RMS % final | T1 frame err | "
-          "sub-frame err | extract ms/frame wall / CPU | decode ms/frame wall / CPU | "
+          "sub-frame err | mean signed err first 10 / next 20 px | "
+          "extract ms/frame wall / CPU | decode ms/frame wall / CPU | "
           "throughput wall / CPU | load avg |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         thr = (f"{r['throughput_wall']:.2f} / {r['throughput_cpu']:.2f}"
                if "throughput_wall" in r else "")
@@ -162,9 +202,39 @@ def main(argv) -> int:
                if "decode_ms_per_frame" in r else "")
         print(f"| {r['case']} | {r['n_ok']}/{r['n_post']} | {r['rms_px']:.3f} | "
               f"{r['max_px']:.3f} | {r['rms_pct']:.3f} | {r['t1_err_frames']:+d} | "
-              f"{r['t1_sub_err_frames']:+.2f} | {r['extract_ms_per_frame']:.2f} / "
+              f"{r['t1_sub_err_frames']:+.2f} | {r['bias_first10_px']:+.3f} / "
+              f"{r['bias_next20_px']:+.3f} | {r['extract_ms_per_frame']:.2f} / "
               f"{r['extract_cpu_ms_per_frame']:.2f} | {dec} | {thr} | {r['load_avg_1min']:.1f} |")
+    if cold:
+        print(f"\nnew process (backlit 640, {cold['n']} frames): first extraction "
+              f"{cold['first_s']:.2f} s, second {cold['second_s']:.2f} s -> one-off "
+              f"{cold['first_s'] - cold['second_s']:.2f} s (imports {cold['import_s']:.2f} s "
+              f"not included; numba cache {'warm' if cold['cache_warm'] else 'cold'})")
     return 0
+
+
+def cold_start(path: Path) -> dict:
+    """Time the first and second extraction of ``path`` in a fresh interpreter."""
+    import subprocess
+
+    code = (
+        "import sys, time, json\n"
+        f"sys.path.insert(0, {str(ROOT)!r})\n"
+        "t0 = time.perf_counter()\n"
+        "from pipeline.extract import extract\n"
+        "t1 = time.perf_counter()\n"
+        f"r = extract({str(path)!r}, keep_detections=False)\n"
+        "t2 = time.perf_counter()\n"
+        f"extract({str(path)!r}, keep_detections=False)\n"
+        "t3 = time.perf_counter()\n"
+        "print(json.dumps({'import_s': t1 - t0, 'first_s': t2 - t1, 'second_s': t3 - t2,"
+        " 'n': len(r.table)}))\n")
+    cache = list((ROOT / "pipeline" / "__pycache__").glob("detect.*.nbi"))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    d = json.loads(out.stdout.strip().splitlines()[-1])
+    d["cache_warm"] = bool(cache)
+    return d
 
 
 if __name__ == "__main__":

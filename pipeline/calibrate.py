@@ -463,6 +463,34 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
 
 
 @_njit
+def _nb_solve3(M, b):
+    """3x3 linear solve, Gaussian elimination with partial pivoting (what LAPACK's gesv does;
+    here without loading LAPACK into the compiled code, which cost ~0.3 s per process)."""
+    A = M.copy()
+    x = b.copy()
+    for col in range(3):
+        p = col
+        for r in range(col + 1, 3):
+            if abs(A[r, col]) > abs(A[p, col]):
+                p = r
+        if p != col:
+            for c in range(3):
+                A[col, c], A[p, c] = A[p, c], A[col, c]
+            x[col], x[p] = x[p], x[col]
+        for r in range(col + 1, 3):
+            f = A[r, col] / A[col, col]
+            for c in range(col, 3):
+                A[r, c] -= f * A[col, c]
+            x[r] -= f * x[col]
+    for r in range(2, -1, -1):
+        acc = x[r]
+        for c in range(r + 1, 3):
+            acc -= A[r, c] * x[c]
+        x[r] = acc / A[r, r]
+    return x
+
+
+@_njit
 def _nb_pin_round(roi, cx, cy, r, disc, ring_th, dirs, x0, y0, out):
     """One round of :func:`refine_pin`, compiled (same steps as the numpy reference; the
     circle fit's sums in another order). Writes ``(cx, cy, r)`` to ``out``; False where the
@@ -542,7 +570,7 @@ def _nb_pin_round(roi, cx, cy, r, disc, ring_th, dirs, x0, y0, out):
                     bb[a] += row[a] * rhs
                     for b in range(3):
                         M[a, b] += row[a] * row[b]
-        sol = np.linalg.solve(M, bb)
+        sol = _nb_solve3(M, bb)
         ccx, ccy = sol[0] + mx, sol[1] + my
         rr = math.sqrt(max(sol[2] + sol[0] * sol[0] + sol[1] * sol[1], 0.0))
         ak = np.empty(nk)

@@ -301,6 +301,19 @@ def _build_table(idxs, dets, pins_flags, cal, fps, t1):
                                     "xr_m", "yr_m", "l_old_px")}
     ok = np.zeros(n, bool)
     flags = []
+    # image -> device for every post-T1 vertex and centreline point in one call each
+    post = [r for r, d in enumerate(dets) if d.phase == "post"]
+    if post:
+        Vm_all = cal.to_device(np.concatenate([dets[r].vertices for r in post])).reshape(-1, 2,
+                                                                                       2)
+        cls = [dets[r].centreline for r in post]
+        cl_all = cal.to_device(np.concatenate(cls))
+        seg = np.hypot(*np.diff(cl_all, axis=0).T)
+        ends = np.cumsum([len(c) for c in cls])
+        starts = ends - np.array([len(c) for c in cls])
+        arc_m = {r: float(np.sum(seg[s:e - 1])) for r, s, e in zip(post, starts, ends,
+                                                                     strict=True)}
+        Vm_of = dict(zip(post, Vm_all, strict=True))
     for r, (i, d, pf) in enumerate(zip(idxs, dets, pins_flags, strict=True)):
         fl = list(d.flags)
         if pf:
@@ -314,13 +327,12 @@ def _build_table(idxs, dets, pins_flags, cal, fps, t1):
             cols["l_old_px"][r] = d.l_old_px
         if d.phase == "post":
             V = d.vertices
-            Vm = cal.to_device(V)
-            cl_m = cal.to_device(d.centreline)
+            Vm = Vm_of[r]
             cols["l1_px"][r] = d.l1_px
             cols["l1_arc_px"][r] = d.l1_arc_px
             cols["l1_err_px"][r] = d.l1_err_px
             cols["l1_m"][r] = float(np.linalg.norm(Vm[1] - Vm[0]))
-            cols["l1_arc_m"][r] = float(np.sum(np.linalg.norm(np.diff(cl_m, axis=0), axis=1)))
+            cols["l1_arc_m"][r] = arc_m[r]
             cols["xl_px"][r], cols["yl_px"][r] = V[0]
             cols["xr_px"][r], cols["yr_px"][r] = V[1]
             cols["xl_m"][r], cols["yl_m"][r] = Vm[0]
