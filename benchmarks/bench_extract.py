@@ -180,9 +180,10 @@ def main(argv) -> int:
             print(json.dumps(r), flush=True)
             if name.startswith("backlit 640"):
                 cold = cold_start(path)
-        for extra in (ROOT / "data" / "sds" / "sds_synthetic.avi",
-                      ROOT / "data" / "blg" / "blg_synthetic.avi"):
-            if extra.exists() and not quick:
+        bundled = sorted(p for p in (ROOT / "data").glob("*/*_synthetic.*")
+                         if p.suffix in (".avi", ".mp4"))
+        for extra in bundled:
+            if not quick:
                 wall, cpu, res = timed_extract(extra)
                 r = {"case": f"bundled vfst {extra.name}", **score(extra, res),
                      "extract_ms_per_frame": 1e3 * wall / len(res.table),

@@ -37,15 +37,20 @@ W = math.sqrt(3.0)
 L0 = 0.05
 
 #: Per-solution recording choices. SDS relaxes in ~0.06 s to 99 % (T_lambda ~ 31 ms): filmed
-#: fast. BLG takes ~0.9 s to 99 % (T_lambda ~ 127 ms): filmed slower. Different looks and
-#: codecs show that nothing is tuned to one appearance.
+#: fast. BLG takes ~0.9 s to 99 % (T_lambda ~ 127 ms): filmed slower. Different looks show
+#: that nothing is tuned to one appearance. Both are MJPG (every frame compressed on its own):
+#: BLG was first written as mp4v, whose motion-compensated frames lag the moving films and
+#: gave a time-correlated l1 error (-0.13 px over the first 5 frames, -0.06 px over frames
+#: 80-200, against +-0.03 px for MJPG and 0.02 px RMS for lossless PNG of the same scenes),
+#: enough to move the fitted lambda by +10 %. Inter-frame codecs are still in the stage-one
+#: benchmark (benchmarks/bench_extract.py); for rheology, record intra-frame or lossless.
 EXAMPLES: dict[str, dict] = {
     "sds": {"solution": "SDS", "fps": 1000.0, "duration_T": 10.0, "pre_t1_s": 0.025,
             "look": "backlit", "codec": "MJPG", "ext": ".avi", "width_px": 480,
             "rotation_deg": 2.0, "perspective": 0.0, "seed": 1, "noise_px": 0.35,
             "quality": None},
     "blg": {"solution": "BLG", "fps": 200.0, "duration_T": 22.0, "pre_t1_s": 0.12,
-            "look": "reflected", "codec": "mp4v", "ext": ".mp4", "width_px": 480,
+            "look": "reflected", "codec": "MJPG", "ext": ".avi", "width_px": 480,
             "rotation_deg": -3.0, "perspective": 0.02, "seed": 2, "noise_px": 0.35,
             "quality": None},
 }
