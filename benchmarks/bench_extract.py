@@ -23,7 +23,9 @@ cold) is measured separately, in a fresh interpreter: first extraction minus the
 The issue's targets: RMS <= 0.3 px and <= 0.5 % of final l1, no frame off by > 1.5 px, T1
 within +-1 frame, throughput >= 50 %.
 
-Usage: ``.venv/bin/python benchmarks/bench_extract.py [--quick]``.
+Usage: ``.venv/bin/python benchmarks/bench_extract.py [--quick] [--videos DIR]``
+(``--videos``: render into DIR and reuse what is already there, e.g. to time two versions of
+the code on the same files).
 """
 
 from __future__ import annotations
@@ -84,6 +86,8 @@ def render(tmp: Path, name: str, c: dict):
 
     ext = ".mp4" if c["codec"] == "mp4v" else ".avi"
     path = tmp / (name.split()[0] + f"_{c['width_px']}_{int(c['fps'])}_synthetic{ext}")
+    if path.exists() and Path(str(path) + ".truth.csv").exists():
+        return path
     fps = c["fps"]
     opts = {k: c[k] for k in ("look", "width_px", "rotation_deg", "perspective") if k in c}
     if c.get("vfst"):
@@ -152,8 +156,10 @@ def main(argv) -> int:
     print(f"python {platform.python_version()}, {platform.machine()}; all videos SYNTHETIC")
     rows = []
     cold = None
+    keep = argv[argv.index("--videos") + 1] if "--videos" in argv else None
     with tempfile.TemporaryDirectory(prefix="foamt1-bench-") as td:
-        tmp = Path(td)
+        tmp = Path(keep) if keep else Path(td)
+        tmp.mkdir(parents=True, exist_ok=True)
         for name, c in cases(quick):
             path = render(tmp, name, c)
             wall, cpu, res = timed_extract(path)
@@ -210,7 +216,7 @@ def main(argv) -> int:
         print(f"\nnew process (backlit 640, {cold['n']} frames): first extraction "
               f"{cold['first_s']:.2f} s, second {cold['second_s']:.2f} s -> one-off "
               f"{cold['first_s'] - cold['second_s']:.2f} s (imports {cold['import_s']:.2f} s "
-              f"not included; numba cache {'warm' if cold['cache_warm'] else 'cold'})")
+              f"not included; numba cache {'found' if cold['cache_warm'] else 'not found'})")
     return 0
 
 

@@ -350,13 +350,14 @@ def _median_mad(r: np.ndarray) -> tuple[float, float]:
     """``(median(r), median(|r - median(r)|))``; exact and O(n) from a histogram for
     unsigned integer images (a full-frame sort-based median costs ~5 ms)."""
     if r.dtype in (np.uint8, np.uint16):
-        flat = r.ravel()
-        n = flat.size
-        cum = np.cumsum(np.bincount(flat))
+        n = r.size
+        counts = np.bincount(r.ravel())
+        cum = np.cumsum(counts)
         lo, hi = np.searchsorted(cum, [(n - 1) // 2, n // 2], side="right")
-        # deviations from a median that may be a half-integer: 2 |r - med| is an integer
-        dev2 = np.abs(flat.astype(np.int32) * 2 - int(lo + hi))
-        cum = np.cumsum(np.bincount(dev2))
+        # histogram of the deviations from the histogram itself: a median that may be a
+        # half-integer makes 2 |r - med| an integer
+        dev2 = np.abs(2 * np.arange(len(counts)) - int(lo + hi))
+        cum = np.cumsum(np.bincount(dev2, weights=counts))
         dlo, dhi = np.searchsorted(cum, [(n - 1) // 2, n // 2], side="right")
         return 0.5 * float(lo + hi), 0.25 * float(dlo + dhi)
     med = float(np.median(r))
