@@ -25,7 +25,8 @@ within +-1 frame, throughput >= 50 %.
 
 Usage: ``.venv/bin/python benchmarks/bench_extract.py [--quick] [--videos DIR]``
 (``--videos``: render into DIR and reuse what is already there, e.g. to time two versions of
-the code on the same files).
+the code on the same files); ``--sweep``: the robustness sweep instead (film width, pin size,
+camera roll, contrast, w, blurred reflected light; accuracy only).
 """
 
 from __future__ import annotations
@@ -149,9 +150,59 @@ def timed_extract(path: Path):
     return time.perf_counter() - w0, time.process_time() - c0, res
 
 
+def sweep() -> int:
+    """Robustness sweep, in-memory SYNTHETIC frames: 480 px, 300 fps, 40 post-T1 frames after 5
+    pre-T1 frames with the rod moving; one property changed at a time."""
+    import math
+    from dataclasses import replace
+
+    from pipeline import synthetic as sy
+    from pipeline.extract import extract
+
+    w0 = math.sqrt(3.0)
+    bl = sy.LOOKS["backlit"]
+    variations = [
+        ("film 1 px wide", dict(look=replace(bl, film_width_px=1.0))),
+        ("film 6 px wide", dict(look=replace(bl, film_width_px=6.0))),
+        ("film 9 px wide", dict(look=replace(bl, film_width_px=9.0))),
+        ("small pins (r = 0.025 d1, 5 px)", dict(look=replace(bl, pin_radius_d1=0.025))),
+        ("big pins (r = 0.09 d1)", dict(look=replace(bl, pin_radius_d1=0.09))),
+        ("camera rolled 10 deg", dict(look=bl, rotation_deg=10.0)),
+        ("low contrast (films remove 15 % of the light)",
+         dict(look=replace(bl, film_level=0.15))),
+        ("w = 1.5", dict(look=bl, w=1.5)),
+        ("w = 2.2", dict(look=bl, w=2.2)),
+        ("reflected light, blur 1.2 px, noise 0.03",
+         dict(look=replace(sy.LOOKS["reflected"], blur=1.2, noise=0.03))),
+    ]
+    fps = 300.0
+    print("| variation | post-T1 ok | RMS px | max px | mean signed err first 10 / next 20 px "
+          "| T1 err | w found (true) | film width found (drawn) px |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, c in variations:
+        c = dict(c)
+        w = c.pop("w", w0)
+        t = (np.arange(40) + 0.5) / fps
+        truth, fr = sy.render_frames(sy.demo_shapes(w=w, tau_s=0.05, bow=0.08), t, fps=fps,
+                                     width_px=480, pre_t1_s=5 / fps, seed=4, **c)
+        res = extract(fr, fps=fps, keep_detections=False)
+        m = res.table.merge(truth, on="frame", suffixes=("", "_t"))
+        post = (m["phase"] == "post_t1").to_numpy()
+        e = (m["l1_px"] - m["l1_px_t"]).to_numpy()[post]
+        print(f"| {name} | {int(m['ok'].to_numpy()[post].sum())}/{int(post.sum())} | "
+              f"{np.sqrt(np.nanmean(e ** 2)):.3f} | {np.nanmax(np.abs(e)):.3f} | "
+              f"{np.nanmean(e[:10]):+.3f} / {np.nanmean(e[10:30]):+.3f} | "
+              f"{res.t1.frame - int(truth.attrs['t1_frame']):+d} | {res.meta['w']:.4f} "
+              f"({w:.4f}) | {res.appearance.width_px:.2f} ({c['look'].film_width_px}) |",
+              flush=True)
+    return 0
+
+
 def main(argv) -> int:
     import platform
 
+    if "--sweep" in argv:
+        return sweep()
     quick = "--quick" in argv
     print(f"python {platform.python_version()}, {platform.machine()}; all videos SYNTHETIC")
     rows = []
