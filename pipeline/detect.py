@@ -1885,6 +1885,8 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
                 return Detection(phase="none", flags=("no_vertex",),
                                  branches=tuple(fits) + (central,))
             V[j], cov[j] = x, c
+        if it + 1 >= len(schedule):
+            break  # last pass: the tangents below only seed a next pass
         for k in range(4):
             f = fits[k]
             if f is not None:
@@ -1908,16 +1910,21 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         flags.append("blur")
     if amps and statistics.median(amps) < 0.35 * app.amplitude:
         flags.append("low_contrast")
-    Lc = float(np.linalg.norm(V[1] - V[0]))
+    d = (V[1] - V[0]).tolist()
+    Lc = math.hypot(d[0], d[1])
     if central is not None:
-        a = np.linspace(0.0, Lc, 33)
-        cl = central.points(a)
+        cl = central.points(np.linspace(0.0, Lc, 33))
         cl[0], cl[-1] = V[0], V[1]
+        dc = np.diff(cl, axis=0)
+        arc = float(np.hypot(dc[:, 0], dc[:, 1]).sum())
     else:
         cl = V.copy()
-    arc = float(np.sum(np.linalg.norm(np.diff(cl, axis=0), axis=1)))
-    u = (V[1] - V[0]) / Lc if Lc > 0 else ex
-    err = float(math.sqrt(max(u @ cov[0] @ u + u @ cov[1] @ u, 0.0)))
+        arc = Lc
+    ux, uy = (d[0] / Lc, d[1] / Lc) if Lc > 0 else (float(ex[0]), float(ex[1]))
+    var = 0.0
+    for C in cov.tolist():
+        var += ux * (C[0][0] * ux + C[0][1] * uy) + uy * (C[1][0] * ux + C[1][1] * uy)
+    err = math.sqrt(max(var, 0.0))
     if phase == "post":
         if central is None:
             flags.append("short_l1")
