@@ -408,11 +408,16 @@ def _measure_width(r, cal, thr):
     The profile reaches out 2.5 widths (at least 6 px), re-measured once if the film turns out
     wider than the first guess.
     """
-    if cal is None or not cal.has_pins or not math.isfinite(cal.pin_radius_px):
-        return math.nan, math.nan
+    raw = []
+    if cal is not None and cal.has_pins and math.isfinite(cal.pin_radius_px):
+        for k in range(4):
+            raw.append(_trace_from_pin(r, cal, k, thr, width_guess=3.0, max_len=40.0))
+    else:
+        # pins out of view (tight crop): from the strongest ridges entering at the border
+        for _, p, inward in _border_candidates(r, thr, margin=8)[:4]:
+            raw.append(_trace(r, p, inward, thr, step=2.4, half=8.0, max_len=40.0))
     traces = []
-    for k in range(4):
-        tr = _trace_from_pin(r, cal, k, thr, width_guess=3.0, max_len=40.0)
+    for tr in raw:
         if tr is None or len(tr) < 4:
             continue
         dirs = np.diff(tr, axis=0)
@@ -520,8 +525,9 @@ def _trace_from_pin(r, cal, k, thr, *, width_guess, max_len):
                   half=max(2.0 * width_guess + 2.0, 4.0), max_len=max_len)
 
 
-def _border_anchors(r, thr, ex, margin):
-    """Where films enter the image (pins outside the frame): up to four (point, inward dir)."""
+def _border_candidates(r, thr, margin):
+    """Ridge runs above ``thr`` along the four image borders (``margin`` px inside), strongest
+    first: ``[(weight, point, inward direction), ...]``."""
     h, w = r.shape
     m = int(margin)
     cand = []
@@ -545,7 +551,12 @@ def _border_anchors(r, thr, ex, margin):
             else:
                 i += 1
     cand.sort(key=lambda c: -c[0])
-    cand = cand[:4]
+    return cand
+
+
+def _border_anchors(r, thr, ex, margin):
+    """Where films enter the image (pins outside the frame): up to four (point, inward dir)."""
+    cand = _border_candidates(r, thr, margin)[:4]
     if len(cand) < 4:
         return None
     P = np.array([c[1] for c in cand])

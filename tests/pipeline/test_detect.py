@@ -346,3 +346,17 @@ def test_median_mad_histogram_is_exact():
             assert de._median_mad(a) == de._median_mad(a.astype(np.float32))
             np.testing.assert_allclose(de._int_percentiles(a, (0.1, 50, 99.9)),
                                        np.percentile(a, [0.1, 50, 99.9]), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("film_w", [2.5, 6.0])
+def test_width_measured_without_pins(film_w):
+    """Tight crop, pins out of view: the width comes from the films entering at the border
+    (it was a fixed 2 px guess), and the vertices stay sub-pixel."""
+    times = np.array([0.05, 0.1])
+    truth, fr = sy.render_frames(sy.demo_shapes(), times, fps=100, px_per_d1=500.0,
+                                 width_px=400, noise=0.004, film_width_px=film_w)
+    c = cal.calibration_from_scale(500 / 0.04, 0.04)
+    app = de.estimate_appearance(fr[-1], c)
+    assert abs(app.width_px - film_w) < 0.6, app.width_px
+    for d, (_, r) in zip(_track(fr, c, app), truth.iterrows(), strict=True):
+        assert d.l1_px == pytest.approx(r.l1_px, abs=0.2)
