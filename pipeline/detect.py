@@ -61,7 +61,7 @@ class Appearance:
     dark_films : bool
         True: films darker than the background (backlit); False: brighter (reflected light).
     width_px : float
-        Box-equivalent film width (px), sqrt(12) x the RMS width of the ridge profile.
+        Box-equivalent film width (px): area / peak of the transverse ridge profile.
     kernel : int
         Odd side (px) of the black-/top-hat kernel.
     threshold : float
@@ -114,7 +114,8 @@ class BranchFit:
     n_bins : int
         Number of 1-px bins used.
     width_px : float
-        Apparent film width in this frame (box-equivalent, px).
+        Apparent film width in this frame: sqrt(12) x the RMS width of the row profiles inside
+        the centroid window (px; compared with the appearance's width for the ``blur`` flag).
     amplitude : float
         Mean ridge peak along the piece (grey levels).
     rms_px : float
@@ -304,8 +305,9 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     """Estimate film polarity, width, noise and threshold from one frame.
 
     Polarity: the hat transform (black or top) whose response around the pins (or over the
-    frame if no pins are known) has the sharper peaks relative to its noise. Width: RMS width
-    of traced film profiles. Noise: 1.4826 x MAD of the ridge image.
+    frame if no pins are known) has the sharper peaks relative to its noise. Width:
+    box-equivalent (area / peak) of traced film profiles (:func:`_measure_width`). Noise:
+    1.4826 x MAD of the ridge image.
     """
     img = np.asarray(frame)
     if img.dtype in (np.uint8, np.uint16):
