@@ -44,12 +44,16 @@ L0 = 0.05
 #: 80-200, against +-0.03 px for MJPG and 0.02 px RMS for lossless PNG of the same scenes),
 #: enough to move the fitted lambda by +10 %. Inter-frame codecs are still in the stage-one
 #: benchmark (benchmarks/bench_extract.py); for rheology, record intra-frame or lossless.
+#: BLG is filmed at 500 fps (63 frames per T_lambda; SDS 1000 fps, 31 per T_lambda): for a
+#: large mu_hat the rise is VF-like only during the first ~0.1 T_lambda, so those few frames
+#: carry most of what fixes lambda (at 200 fps a -0.04 px error on the first 3 post-T1
+#: frames alone moved the fitted lambda by +5 %).
 EXAMPLES: dict[str, dict] = {
     "sds": {"solution": "SDS", "fps": 1000.0, "duration_T": 10.0, "pre_t1_s": 0.025,
             "look": "backlit", "codec": "MJPG", "ext": ".avi", "width_px": 480,
             "rotation_deg": 2.0, "perspective": 0.0, "seed": 1, "noise_px": 0.35,
             "quality": None},
-    "blg": {"solution": "BLG", "fps": 200.0, "duration_T": 22.0, "pre_t1_s": 0.12,
+    "blg": {"solution": "BLG", "fps": 500.0, "duration_T": 22.0, "pre_t1_s": 0.12,
             "look": "reflected", "codec": "MJPG", "ext": ".avi", "width_px": 480,
             "rotation_deg": -3.0, "perspective": 0.02, "seed": 2, "noise_px": 0.35,
             "quality": None},
@@ -81,7 +85,10 @@ def make_example(key: str, out: Path, *, progress: bool = True) -> dict:
     n_post = int(math.ceil(cfg["duration_T"] * T * fps))
     times_s = t_first + np.arange(n_post) / fps
     geom = Geometry.symmetric(W, L0)
-    params = Params(E_hat=E_hat, mu_hat=mu_hat)
+    # tight time stepping: the truth must be exact to well below stage one's errors (at the
+    # default rtol 1e-4 the curve carries ~0.01 px RMS of numerical error, which alone moves
+    # a BLG-like lambda by ~1 %)
+    params = Params(E_hat=E_hat, mu_hat=mu_hat, rtol=1e-6)
     tau = times_s / T
     t0 = time.perf_counter()
     res = simulate("vfst", params, geom, snapshot_times=tau, t_max=float(tau[-1]) * 1.5 + 50)

@@ -1115,6 +1115,18 @@ def snap_w(w: float, rel: float = W_SNAP) -> float:
     return float(math.exp(round(math.log(w) / rel) * rel))
 
 
+#: Simulator time-stepping tolerance of the fit's model curves (unless sim_params gives one).
+#: Tighter than simulate()'s default 1e-4: at 1e-4 the curves carry numerical noise of up to
+#: 0.05 px-equivalent (1e-4 of the final length), and along the flat lambda-mu_hat valley
+#: that noise moved the fitted lambda of the bundled BLG-like video by 4 % when w changed by
+#: 0.003 % (other nodes, other noise); at 1e-5 the same change moves it by 0.3 %.
+FIT_RTOL = 1e-5
+
+
+def _with_fit_defaults(sim_params: Mapping | None) -> dict:
+    return {"rtol": FIT_RTOL, **dict(sim_params or {})}
+
+
 def _make_surrogate(model, w, l0, sim_params, bounds, surrogate, cache_dir, progress=False,
                     w_snap=W_SNAP):
     from simulator import Geometry
@@ -1200,7 +1212,7 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
         p of the p-criterion (0.99 SDS, 0.85 BLG); used by ``"paper"`` and for the start.
     sim_params : dict, optional
         Other simulator options: ``transfer``, ``Dm_hat``, ``vertex_drag``, ``seg_length``,
-        ``rtol``, ``eq_tol``, ``t_max``.
+        ``rtol`` (default :data:`FIT_RTOL` = 1e-5 here), ``eq_tol``, ``t_max``.
     conf : bool
         Compute ``conf_interval`` profiles and the confidence region.
     bounds : dict, optional
@@ -1253,6 +1265,7 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
     w = _check_positive("w", w, "--d2/--d1")
     t, y, sigma, scale, unit, n_drop, pl = _prepare(table, d1_m=d1, w=w, where=where)
     sigma = _weights(weights, sigma, where)
+    sim_params = _with_fit_defaults(sim_params)
     sur = _make_surrogate(key, w, l0, sim_params, bounds, surrogate, cache_dir, progress,
                           w_snap)
     run = _Run(t=t, y=y, sigma=sigma, scale=scale, unit=unit, d1_m=d1, w=w, surrogate=sur,
@@ -1301,6 +1314,7 @@ def fit_global(tables: Sequence, *, ws: Sequence[float], gamma_eq: float,
     d1s = [d1_m] * n if np.isscalar(d1_m) else list(d1_m)
     names = list(where) if where is not None else [f"run {i}" for i in range(n)]
     runs = []
+    sim_params = _with_fit_defaults(sim_params)
     for i in range(n):
         d1 = _check_positive("d1", d1s[i], names[i])
         wi = _check_positive("w", ws[i], names[i])

@@ -63,7 +63,7 @@ def test_sds_filmed_fast_blg_slower():
     gs = {s: json.loads((DATA / f / "generating_values.json").read_text())
           for s, f in SOLS.items()}
     # frames per T_lambda and the fraction of a second SDS needs to reach 99 %
-    assert gs["SDS"]["fps"] >= 500 and 100 <= gs["BLG"]["fps"] <= 250
+    assert gs["SDS"]["fps"] >= 500 and 100 <= gs["BLG"]["fps"] < gs["SDS"]["fps"]
     assert gs["SDS"]["time_to_0.99_s"] < 0.2 < gs["BLG"]["time_to_0.99_s"]
     assert gs["SDS"]["look"] != gs["BLG"]["look"]
 
@@ -107,7 +107,7 @@ def test_video_frame_count_and_csv_noise(sol):
 
 def test_committed_files_are_small():
     total = sum(p.stat().st_size for p in DATA.rglob("*") if p.is_file())
-    assert total < 8e6, f"data/ holds {total / 1e6:.1f} MB"
+    assert total < 14e6, f"data/ holds {total / 1e6:.1f} MB"
 
 
 def test_script_is_deterministic(tmp_path, monkeypatch):
