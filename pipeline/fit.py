@@ -842,10 +842,20 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
                     best_q, best_qchi = p_i, chi_i
             if best_q is not None:
                 params = best_q
-        if any(par.vary for par in params.values()):
+        mini = res = None
+        if method == "paper" and names:
+            # the same valley (through T_lambda = t_p / tau_p(theta)): several descents too
+            for chi0, _, c_i, T_i in scored[:N_DESCENTS]:
+                if not math.isfinite(chi0) or chi0 > DESCENT_CHI2_FACTOR * scored[0][0]:
+                    continue
+                m_i, r_i = _minimize(problem, problem.make_params(c_i, T_i), tol=tol)
+                tried.append(f"leastsq from {c_i}: chi2 {r_i.chisqr:.6g} ({r_i.message})")
+                if r_i.success and (res is None or r_i.chisqr < res.chisqr):
+                    mini, res = m_i, r_i
+        if res is None and any(par.vary for par in params.values()):
             mini, res = _minimize(problem, params, tol=tol)
             tried.append(f"leastsq from {c}: {res.message}")
-        else:  # paper method with a model without shape parameters (vf): nothing to fit
+        elif res is None:  # paper method with a model without shape parameters (vf): nothing to fit
             mini, res = None, _Evaluated(problem, params)
             tried.append("no free parameter: T_lambda from the criterion only")
     except (SurrogateError, ValueError, RuntimeError) as exc:

@@ -113,3 +113,16 @@ def test_weights_option(sur, curve):
         fitmod.fit_l1(df, weights="errors", **kw)
     with pytest.raises(InputError, match="weights"):
         fitmod.fit_l1(df, weights="poisson", **kw)
+
+
+def test_paper_method_finds_the_minimum_from_the_start_grid(sur, curve):
+    """The paper's method (T_lambda from the 85 % crossing, shape fitted) on an exact curve
+    with exact times: the true parameters, from the default 3x3 start grid."""
+    df = curve[0]
+    res = fitmod.fit_l1(df, gamma_eq=GAMMA, d1_m=D1, w=W, surrogate=sur, conf=False,
+                        method="paper", criterion=0.85)
+    assert res.success, res.message
+    v = res.values["value"]
+    assert v["mu_hat"] == pytest.approx(TRUTH["mu_hat"], rel=1e-2)
+    assert v["E_hat"] == pytest.approx(TRUTH["E_hat"], rel=1e-2)
+    assert v["T_lambda_s"] == pytest.approx(T_TRUE, rel=1e-2)
