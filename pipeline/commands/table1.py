@@ -21,6 +21,7 @@ extraction error against the synthetic truth.
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 #: Solution -> sub-folder of the data directory.
@@ -146,6 +147,7 @@ def run_solution(ex: dict, solution: str, *, input_kind: str, method: str, conf:
     """
     from simulator import units
 
+    from ..errors import InputError
     from ..fit import fit_l1
     from ..tables import Table1Entry
     from .run import _geometry
@@ -163,13 +165,72 @@ def run_solution(ex: dict, solution: str, *, input_kind: str, method: str, conf:
     # the stage-one table as written by the loader (with its frame column and sidecar)
     stage1 = Path(workdir) / f"{src.stem or src.name}_l1.csv"
     ext = {}
+    truth_fit = None
     if input_kind == "video" and stage1.is_file():
         import pandas as pd
 
         ext = extraction_error(pd.read_csv(stage1), truth_csv)
+    if input_kind == "video" and truth_csv.is_file():
+        # the same fit of the renderer's exact l1 (exact times, exact w): what the fit and the
+        # model alone get wrong; the rest of the video fit's error is stage one's
+        import pandas as pd
+
+        try:
+            tr = pd.read_csv(truth_csv)
+            tr = tr[tr["phase"] == "post_t1"][["t_s", "l1_m"]]
+            w_true = float((ex["truth"] or {}).get("w", w))
+            truth_fit = fit_l1(tr, model="vfst", method=method, conf=False,
+                               **{**common, "w": w_true, "where": f"{truth_csv} (exact)"})
+        except (KeyError, ValueError, InputError) as exc:  # the budget is a diagnostic only
+            notes.append(f"error budget not computed ({type(exc).__name__}: {exc})")
     return {"entry": Table1Entry(solution, fit, fit_vf, ex["truth"]), "table": table,
             "overlay": overlay, "notes": notes, "extraction": ext, "d1": d1, "w": w,
-            "source": src, "stage1_csv": stage1 if stage1.is_file() else None}
+            "source": src, "stage1_csv": stage1 if stage1.is_file() else None,
+            "truth_fit": truth_fit}
+
+
+def error_budget(runs: dict) -> tuple[str, dict]:
+    """Markdown section and JSON of the error budget of each video fit (truth known).
+
+    For lambda, mu and E: the generating value, the fit of the renderer's exact l1 (model and
+    fit error), the fit of the video, the stage-one part (video fit minus exact fit) and the
+    reported stderr of the video fit.
+    """
+    import math
+
+    rows, data = [], {}
+    for sol, r in runs.items():
+        tf = r.get("truth_fit")
+        fit = r["entry"].fit
+        if tf is None or not tf.success or not fit.success:
+            continue
+        g = r["entry"].truth
+        data[sol] = {}
+        for q, gk, scale, unit in (("lambda", "lambda", 1.0, "Pa·s/m"),
+                                   ("mu", "mu", 1.0, "Pa·s/m"), ("E", "E", 1e3, "mN/m")):
+            gv = float(g[gk])
+            ve, se = (float(x) for x in fit.derived.loc[q, ["value", "stderr"]])
+            vt = float(tf.derived.loc[q, "value"])
+            d = {"generating": gv, "exact_fit": vt, "video_fit": ve, "video_stderr": se,
+                 "model_fit_rel": vt / gv - 1, "stage_one_rel": (ve - vt) / gv,
+                 "total_rel": ve / gv - 1, "stderr_rel": se / gv}
+            data[sol][q] = d
+            z = (ve - gv) / se if se > 0 else math.nan
+            rows.append(f"| {sol} | {q} ({unit}) | {gv * scale:.4g} | {vt * scale:.4g} "
+                        f"({100 * d['model_fit_rel']:+.2f} %) | {ve * scale:.4g} "
+                        f"({100 * d['total_rel']:+.2f} %) | {100 * d['stage_one_rel']:+.2f} % "
+                        f"| {100 * d['stderr_rel']:.2f} % ({z:+.1f} σ) |")
+    if not rows:
+        return "", data
+    md = ["## Error budget (the synthetic truth is known)", "",
+          "The same fit run on the renderer's exact l1 (exact times and w) shows what the model "
+          "and the fit alone get wrong; the rest of the video fit's error comes from stage one "
+          "(the l1 measured in the video). The reported stderr is statistical only: it does not "
+          "contain stage one's systematic error, which is time-correlated and, where a "
+          "parameter is fixed to a fraction of a per cent, larger than it.", "",
+          "| solution | quantity | generating | fit of exact l1 | fit of video | stage-one part "
+          "| reported stderr of the video fit (z) |", "|---|---|---|---|---|---|---|", *rows, ""]
+    return "\n".join(md), data
 
 
 def index_markdown(table_md: str, runs: dict, failures: dict, *, input_kind: str) -> str:
@@ -257,6 +318,11 @@ def run(args: argparse.Namespace) -> int:
             df = table_one([r["entry"] for r in runs.values()])
             df.to_csv(tmp / "table1.csv", float_format="%.10g")
             md = table1_markdown(df, synthetic=True)
+            budget_md, budget = error_budget(runs)
+            if budget_md:
+                md = md.rstrip("\n") + "\n\n" + budget_md
+                (tmp / "error_budget.json").write_text(json.dumps(budget, indent=2),
+                                                       encoding="utf-8")
             (tmp / "table1.md").write_text(md, encoding="utf-8")
             (tmp / "table1.tex").write_text(table1_latex(df, synthetic=True), encoding="utf-8")
         else:

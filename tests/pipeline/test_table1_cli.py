@@ -189,3 +189,28 @@ def test_table1_from_video(tmp_path, fake_simulator):
     side = json.loads((out / SOL / "l1_extracted.json").read_text())
     assert side["t1_frame"] == 8  # 0.03 s of pre-T1 footage at 250 fps, found by stage one
     assert side["w"] == pytest.approx(math.sqrt(3.0), rel=0.01)
+
+
+def test_error_budget_splits_model_and_stage_one():
+    """stage-one part = video fit - exact fit; model part = exact fit / generating - 1."""
+    from types import SimpleNamespace
+
+    import pandas as pd
+
+    from pipeline.commands.table1 import error_budget
+
+    def fake(lam, mu, E, s=0.01):
+        d = pd.DataFrame({"value": [lam, mu, E], "stderr": [s * lam, s * mu, s * E]},
+                         index=["lambda", "mu", "E"])
+        return SimpleNamespace(success=True, derived=d)
+
+    gen = {"lambda": 1.0, "mu": 0.5, "E": 0.04}
+    entry = SimpleNamespace(fit=fake(1.05, 0.49, 0.041), truth=gen)
+    md, data = error_budget({"X": {"entry": entry, "truth_fit": fake(1.01, 0.5, 0.04)}})
+    b = data["X"]["lambda"]
+    assert b["model_fit_rel"] == pytest.approx(0.01)
+    assert b["stage_one_rel"] == pytest.approx(0.04)
+    assert b["total_rel"] == pytest.approx(b["model_fit_rel"] + b["stage_one_rel"])
+    assert data["X"]["E"]["stage_one_rel"] == pytest.approx(0.025)
+    assert "Error budget" in md and "| X | lambda" in md
+    assert error_budget({"X": {"entry": entry, "truth_fit": None}}) == ("", {})
