@@ -23,9 +23,10 @@ cold) is measured separately, in a fresh interpreter: first extraction minus the
 The issue's targets: RMS <= 0.3 px and <= 0.5 % of final l1, no frame off by > 1.5 px, T1
 within +-1 frame, throughput >= 50 %.
 
-Usage: ``.venv/bin/python benchmarks/bench_extract.py [--quick] [--videos DIR]``
+Usage: ``.venv/bin/python benchmarks/bench_extract.py [--quick] [--videos DIR] [--only TEXT]``
 (``--videos``: render into DIR and reuse what is already there, e.g. to time two versions of
-the code on the same files); ``--sweep``: the robustness sweep instead (film width, pin size,
+the code on the same files; ``--only``: the cases whose name contains TEXT, no bundled
+videos); ``--sweep``: the robustness sweep instead (film width, pin size,
 camera roll, contrast, w, blurred reflected light; accuracy only).
 """
 
@@ -61,7 +62,11 @@ def cases(quick: bool):
     ]
     out.append(("vfst SDS-like 640 1000 fps", dict(base, look="backlit", fps=1000.0,
                                                   vfst=True, rotation_deg=2.0)))
-    return out[:2] if quick else out
+    out = out[:2] if quick else out
+    if "--only" in sys.argv:
+        want = sys.argv[sys.argv.index("--only") + 1]
+        out = [c for c in out if want in c[0]]
+    return out
 
 
 def vfst_shapes(fps: float):
@@ -240,7 +245,7 @@ def main(argv) -> int:
         bundled = sorted(p for p in (ROOT / "data").glob("*/*_synthetic.*")
                          if p.suffix in (".avi", ".mp4"))
         for extra in bundled:
-            if not quick:
+            if not quick and "--only" not in argv:
                 wall, cpu, res = timed_extract(extra)
                 r = {"case": f"bundled vfst {extra.name}", **score(extra, res),
                      "extract_ms_per_frame": 1e3 * wall / len(res.table),

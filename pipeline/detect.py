@@ -590,9 +590,11 @@ USE_COMPILED = _numba is not None
 
 
 def _njit(fn):
+    # nogil: the kernels touch no Python object, and the decoding thread needs the GIL
+    # between frames while the detector works
     if _numba is None:
         return fn
-    return _numba.njit(cache=True)(fn)
+    return _numba.njit(cache=True, nogil=True)(fn)
 
 
 @_njit
@@ -1789,6 +1791,15 @@ def _device_ex(cal) -> np.ndarray:
     return ex.copy()
 
 
+@functools.lru_cache(maxsize=4)
+def _unit_steps(n: int) -> np.ndarray:
+    """``arange(n)``, read-only: ``_unit_steps(n) * (L / (n - 1))`` is ``np.linspace(0, L,
+    n)`` bit for bit except its last value (the caller overwrites it), at a tenth of the cost."""
+    a = np.arange(n, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
 def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
     h, w = frame.shape[:2]
     hp = cal is not None and cal.has_pins
@@ -1926,7 +1937,7 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
     d = (V[1] - V[0]).tolist()
     Lc = math.hypot(d[0], d[1])
     if central is not None:
-        cl = central.points(np.linspace(0.0, Lc, 33))
+        cl = central.points(_unit_steps(33) * (Lc / 32.0))
         cl[0], cl[-1] = V[0], V[1]
         dc = np.diff(cl, axis=0)
         arc = float(np.hypot(dc[:, 0], dc[:, 1]).sum())

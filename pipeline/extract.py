@@ -8,6 +8,7 @@ with a reason in ``flags``; nothing is dropped or interpolated.
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import math
@@ -134,6 +135,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     from .t1 import T1NotFound, find_t1, manual_t1
 
     own = False
+    gen = None
     if isinstance(frames, (str, Path)):
         frames = open_frames(frames, fps=fps)
         own = True
@@ -169,6 +171,10 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                 break
             except InputError:
                 continue
+        # decoding starts now, in its thread, while the calibration and the appearance are
+        # measured here (~30 ms per video, the time to decode 50-100 640x480 frames)
+        gen = frames.iter_frames(start, stop, prefetch=_prefetch(first))
+        head = next(gen, None)
         if calibration is None:
             cal_first = cal_last = err = None
             try:
@@ -206,11 +212,12 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         prior = before = None
         P = pins0 if moving else None
         P_prev = None
-        it = frames.iter_frames(start, stop)
+        it = gen if head is None else itertools.chain([head], gen)
         if progress:
             from tqdm.auto import tqdm
 
-            it = tqdm(it, total=stop - start, desc=Path(src).name, unit="frame", leave=False)
+            it = tqdm(it, total=stop - start, desc=Path(src).name, unit="frame", leave=False,
+                      mininterval=0.25)
         for i, img in it:
             flag_pins = False
             if P is not None:
@@ -243,6 +250,8 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         stopped_at = frames.stopped_at
         stop_reason = frames.stop_reason
     finally:
+        if gen is not None:
+            gen.close()  # stops the decoding thread (an error above may have left it running)
         if own:
             frames.close()
     if not idxs:
@@ -289,6 +298,12 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     return ExtractionResult(table=table, meta=meta, calibration=cal, appearance=app,
                             detections=tuple(rows_det) if keep_detections else (), t1=t1,
                             stopped_at=stopped_at, message=msg)
+
+
+def _prefetch(frame: np.ndarray, budget_bytes: int = 64 << 20) -> int:
+    """Frames decoded ahead: enough to keep decoding while the calibration runs (~30 ms, 50-100
+    frames of 640x480), within ``budget_bytes`` of memory."""
+    return int(min(256, max(8, budget_bytes // max(frame.nbytes, 1))))
 
 
 def _build_table(idxs, dets, pins_flags, cal, fps, t1):

@@ -104,43 +104,57 @@ class FrameSequence(Sequence):
     def iter_frames(self, start: int = 0, stop: int | None = None, *,
                     prefetch: int = 8) -> Iterator[tuple[int, np.ndarray]]:
         """Yield ``(index, frame)`` for ``start <= index < stop`` in order, decoding ahead in a
-        thread. Stops early (setting :attr:`stopped_at`) if the source is unreadable from some
-        frame on."""
+        thread (up to ``prefetch`` frames; 0: no thread). Stops early (setting
+        :attr:`stopped_at`) if the source is unreadable from some frame on."""
         stop = len(self) if stop is None else min(int(stop), len(self))
         self.stopped_at, self.stop_reason = None, ""
         src = self._iter_from(int(start), stop)
         if prefetch <= 0:
             yield from self._guarded(src, stop)
             return
-        q: queue.Queue = queue.Queue(maxsize=prefetch)
+        # frames are handed over in small batches: one hand-over (lock, wake-up, GIL switch)
+        # costs ~0.1 ms of CPU, as much as the grey conversion of a 640x480 frame
+        batch = max(1, min(4, prefetch // 2))
+        q: queue.Queue = queue.Queue(maxsize=max(1, prefetch // batch))
         done = object()
         stop_flag = threading.Event()
 
+        def put(item) -> bool:
+            while not stop_flag.is_set():
+                try:
+                    q.put(item, timeout=0.1)
+                    return True
+                except queue.Full:
+                    continue
+            return False
+
         def work():
+            chunk = []
             try:
                 for item in self._guarded(src, stop):
-                    while not stop_flag.is_set():
-                        try:
-                            q.put(item, timeout=0.1)
-                            break
-                        except queue.Full:
-                            continue
-                    if stop_flag.is_set():
-                        return
-            except BaseException as exc:  # re-raised in the consumer
-                q.put(exc)
-            q.put(done)
+                    chunk.append(item)
+                    # the first frame at once (the consumer may be waiting for it)
+                    if len(chunk) >= batch or item[0] == start:
+                        if not put(chunk):
+                            return
+                        chunk = []
+            except BaseException as exc:  # re-raised in the consumer, after what was read
+                chunk.append(exc)
+            if chunk and not put(chunk):
+                return
+            put(done)
 
         th = threading.Thread(target=work, name="foamt1-decode", daemon=True)
         th.start()
         try:
             while True:
-                item = q.get()
-                if item is done:
+                items = q.get()
+                if items is done:
                     break
-                if isinstance(item, BaseException):
-                    raise item
-                yield item
+                for item in items:
+                    if isinstance(item, BaseException):
+                        raise item
+                    yield item
         finally:
             stop_flag.set()
             th.join(timeout=5)
