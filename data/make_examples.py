@@ -44,6 +44,11 @@ L0 = 0.05
 #: 80-200, against +-0.03 px for MJPG and 0.02 px RMS for lossless PNG of the same scenes),
 #: enough to move the fitted lambda by +10 %. Inter-frame codecs are still in the stage-one
 #: benchmark (benchmarks/bench_extract.py); for rheology, record intra-frame or lossless.
+#: Films are drawn as the cubic spline through the simulated nodes (``smooth``: 4 points per
+#: 0.02 d1 segment), as a camera sees a real, smooth film; drawn as the polygon itself, the
+#: corners sit up to ~0.04 px off the curve. (With everything else equal, this alone moved the
+#: SDS video's fitted lambda from +1.9 % to -0.8 % and E from -3.1 % to +0.1 %: a measure of
+#: how much sub-0.05 px details of one video move a single-run fit.)
 #: BLG is filmed at 500 fps (63 frames per T_lambda; SDS 1000 fps, 31 per T_lambda): for a
 #: large mu_hat the rise is VF-like only during the first ~0.1 T_lambda, so those few frames
 #: carry most of what fixes lambda (at 200 fps a -0.04 px error on the first 3 post-T1
@@ -52,11 +57,11 @@ EXAMPLES: dict[str, dict] = {
     "sds": {"solution": "SDS", "fps": 1000.0, "duration_T": 10.0, "pre_t1_s": 0.025,
             "look": "backlit", "codec": "MJPG", "ext": ".avi", "width_px": 480,
             "rotation_deg": 2.0, "perspective": 0.0, "seed": 1, "noise_px": 0.35,
-            "quality": None},
+            "quality": None, "smooth": 4},
     "blg": {"solution": "BLG", "fps": 500.0, "duration_T": 22.0, "pre_t1_s": 0.12,
             "look": "reflected", "codec": "MJPG", "ext": ".avi", "width_px": 480,
             "rotation_deg": -3.0, "perspective": 0.02, "seed": 2, "noise_px": 0.35,
-            "quality": None},
+            "quality": None, "smooth": 4},
 }
 
 
@@ -104,7 +109,8 @@ def make_example(key: str, out: Path, *, progress: bool = True) -> dict:
         shapes, times_s, path=video, codec=cfg["codec"], quality=cfg["quality"],
         progress=progress, look=cfg["look"], width_px=cfg["width_px"], fps=fps, d1_m=D1_M,
         rotation_deg=cfg["rotation_deg"], perspective=cfg["perspective"],
-        seed=cfg["seed"], pre_t1_s=cfg["pre_t1_s"], pins=geom.pins)
+        seed=cfg["seed"], pre_t1_s=cfg["pre_t1_s"], pins=geom.pins,
+        smooth=cfg.get("smooth", 1))
     meta = truth.attrs
 
     # l1 CSV from the truth with realistic noise: Gaussian vertex-distance noise of
@@ -149,6 +155,7 @@ def make_example(key: str, out: Path, *, progress: bool = True) -> dict:
         "fps": fps, "t1_between_frames_offset_s": t_first, "t1_frame": t1_frame,
         "n_frames": int(meta["n_frames"]), "pre_t1_s": cfg["pre_t1_s"],
         "video": video.name, "codec": cfg["codec"], "look": cfg["look"],
+        "render_smooth": cfg.get("smooth", 1),
         "width_px": int(meta["width_px"]), "height_px": int(meta["height_px"]),
         "rotation_deg": cfg["rotation_deg"], "perspective": cfg["perspective"],
         "px_per_m": px_per_m, "csv": csv_path.name, "csv_noise_px": cfg["noise_px"],

@@ -213,6 +213,34 @@ def _films_of(shape) -> list[np.ndarray]:
     return films
 
 
+def smooth_polyline(p: np.ndarray, factor: int) -> np.ndarray:
+    """The smooth curve through a simulated film's nodes, sampled ``factor`` times finer.
+
+    A cubic spline in cumulative chord length through every node (ends and nodes kept
+    exactly), so a film is drawn as the smooth curve it approximates rather than as a polygon
+    whose corners sit up to ``L**2 kappa / 8`` off it (0.04 px for 4.6 px segments on a film
+    curved at radius 70 px, the size of stage one's systematic errors). ``factor <= 1`` or
+    fewer than three nodes: returned unchanged.
+    """
+    p = np.asarray(p, dtype=float)
+    if factor <= 1 or len(p) < 3:
+        return p
+    from scipy.interpolate import CubicSpline
+
+    seg = np.hypot(*np.diff(p, axis=0).T)
+    keep = np.concatenate([[True], seg > 0])
+    p = p[keep]
+    if len(p) < 3:
+        return p
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
+    cs = CubicSpline(s, p, axis=0)
+    fine = np.concatenate([np.linspace(a, b, int(factor), endpoint=False)
+                           for a, b in zip(s[:-1], s[1:], strict=True)] + [s[-1:]])
+    out = cs(fine)
+    out[0], out[-1] = p[0], p[-1]
+    return out
+
+
 def pre_t1_films(pins: np.ndarray, c: float) -> list[np.ndarray]:
     """Quasi-static pre-T1 network: old central film of half-length ``c`` (d1) perpendicular to
     the pin axis, centred on the pins' centroid, straight lateral films to the pins.
@@ -409,7 +437,8 @@ def _frame_plan(shapes, times_s, fps, pre_t1_s):
 
 def _iter_render(shapes, times_s, *, pins, look, width_px, height_px, fps, px_per_d1, d1_m,
                  rotation_deg, perspective, perspective_dir_deg, offset_px, seed, pre_t1_s,
-                 rod_travel, c_start, supersample, film_width_px, noise, blur, vignette):
+                 rod_travel, c_start, supersample, film_width_px, noise, blur, vignette,
+                 smooth):
     shapes, times, t_pre, fps = _frame_plan(shapes, times_s, fps, pre_t1_s)
     look = _resolve_look(look, {"film_width_px": film_width_px, "noise": noise, "blur": blur,
                                 "vignette": vignette})
@@ -487,7 +516,7 @@ def _iter_render(shapes, times_s, *, pins, look, width_px, height_px, fps, px_pe
     pins_px = apply_homography(H, pins)
     for i, t in enumerate(times):
         shape = shapes(float(t)) if callable(shapes) else shapes[i]
-        films = _films_of(shape)
+        films = [smooth_polyline(f, smooth) for f in _films_of(shape)]
         films_px = [apply_homography(H, p) for p in films]
         img = _compose(scene, bg, vig, films_px, pins_px, rng)
         new, new_px = films[0], films_px[0]
@@ -508,7 +537,7 @@ _DEFAULTS = dict(pins=None, look="backlit", width_px=640, height_px=None, fps=No
                  px_per_d1=None, d1_m=0.04, rotation_deg=0.0, perspective=0.0,
                  perspective_dir_deg=30.0, offset_px=(0.0, 0.0), seed=0, pre_t1_s=0.0,
                  rod_travel=0.15, c_start=None, supersample=4, film_width_px=None, noise=None,
-                 blur=None, vignette=None)
+                 blur=None, vignette=None, smooth=1)
 
 
 def _truth_frame(rows: list[dict], meta: dict):
@@ -598,6 +627,11 @@ def render_experiment(shapes: Sequence | Callable, times_s, *, path, codec: str 
         at the starting pin positions (at least 0.1).
     supersample : int
         Sub-pixels per pixel and axis for the anti-aliasing (default 4).
+    smooth : int
+        Draw each post-T1 film as the cubic spline through its simulated nodes, ``smooth``
+        points per segment (:func:`smooth_polyline`); 1 (default) draws the polygon itself.
+        The truth's vertices are the nodes' ends either way; ``l1_arc`` follows the curve
+        drawn.
 
     Returns
     -------

@@ -127,3 +127,26 @@ def test_bad_input():
         sy.render_frames([[np.zeros((2, 2))]], [0.0], fps=10)
     with pytest.raises(ValueError, match="codec"):
         sy.render_experiment(shape, [0.0], fps=10, path="x.avi", codec="xvid")
+
+
+def test_smooth_polyline_passes_through_nodes_and_follows_the_curve():
+    """Nodes kept exactly; on a coarsely sampled circular arc the spline is >= 10x closer to
+    the circle than the polygon (whose chords sag by L^2 kappa / 8)."""
+    import numpy as np
+
+    from pipeline.synthetic import smooth_polyline
+
+    R = 70.0
+    a = np.linspace(0.2, 1.1, 12)
+    nodes = np.column_stack([R * np.cos(a), R * np.sin(a)])
+    fine = smooth_polyline(nodes, 4)
+    np.testing.assert_allclose(fine[::4], nodes, atol=1e-12)
+    assert len(fine) == 4 * (len(nodes) - 1) + 1
+    poly = np.concatenate([np.linspace(p, q, 4, endpoint=False) for p, q in
+                           zip(nodes[:-1], nodes[1:], strict=True)] + [nodes[-1:]])
+    dev_poly = np.abs(np.hypot(*poly.T) - R).max()
+    dev_fine = np.abs(np.hypot(*fine[4:-4].T) - R).max()  # away from the free spline ends
+    assert dev_poly == pytest.approx(R * (1 - np.cos((a[1] - a[0]) / 2)), rel=1e-6)
+    assert dev_fine < dev_poly / 10
+    np.testing.assert_array_equal(smooth_polyline(nodes, 1), nodes)
+    np.testing.assert_array_equal(smooth_polyline(nodes[:2], 4), nodes[:2])
