@@ -309,59 +309,54 @@ def _prefetch(frame: np.ndarray, budget_bytes: int = 64 << 20) -> int:
 def _build_table(idxs, dets, pins_flags, cal, fps, t1):
     import pandas as pd
 
+    from .detect import BAD_FLAGS
+    from .l1table import L1_COLUMNS
+
     n = len(idxs)
-    nan = np.full(n, np.nan)
-    cols = {k: nan.copy() for k in ("l1_px", "l1_m", "l1_arc_px", "l1_arc_m", "l1_err_px",
-                                    "xl_px", "yl_px", "xr_px", "yr_px", "xl_m", "yl_m",
-                                    "xr_m", "yr_m", "l_old_px")}
-    ok = np.zeros(n, bool)
-    flags = []
-    # image -> device for every post-T1 vertex and centreline point in one call each
-    post = [r for r, d in enumerate(dets) if d.phase == "post"]
+    cols = {k: np.full(n, np.nan) for k in ("l1_px", "l1_m", "l1_arc_px", "l1_arc_m",
+                                             "l1_err_px", "xl_px", "yl_px", "xr_px", "yr_px",
+                                             "xl_m", "yl_m", "xr_m", "yr_m", "l_old_px")}
+    phase = [d.phase for d in dets]
+    post = [r for r, ph in enumerate(phase) if ph == "post"]
+    pre = [r for r, ph in enumerate(phase) if ph == "pre"]
+    if pre:
+        cols["l_old_px"][pre] = [dets[r].l_old_px for r in pre]
     if post:
-        Vm_all = cal.to_device(np.concatenate([dets[r].vertices for r in post])).reshape(-1, 2,
-                                                                                       2)
+        # image -> device for every post-T1 vertex and centreline point in one call each
+        V = np.stack([dets[r].vertices for r in post])
+        Vm = cal.to_device(V.reshape(-1, 2)).reshape(-1, 2, 2)
         cls = [dets[r].centreline for r in post]
         cl_all = cal.to_device(np.concatenate(cls))
         seg = np.hypot(*np.diff(cl_all, axis=0).T)
         ends = np.cumsum([len(c) for c in cls])
         starts = ends - np.array([len(c) for c in cls])
-        arc_m = {r: float(np.sum(seg[s:e - 1])) for r, s, e in zip(post, starts, ends,
-                                                                     strict=True)}
-        Vm_of = dict(zip(post, Vm_all, strict=True))
-    for r, (i, d, pf) in enumerate(zip(idxs, dets, pins_flags, strict=True)):
+        cols["l1_arc_m"][post] = [float(np.sum(seg[a:b - 1]))
+                                  for a, b in zip(starts.tolist(), ends.tolist(), strict=True)]
+        cols["l1_m"][post] = np.linalg.norm(Vm[:, 1] - Vm[:, 0], axis=1)
+        cols["l1_px"][post] = [dets[r].l1_px for r in post]
+        cols["l1_arc_px"][post] = [dets[r].l1_arc_px for r in post]
+        cols["l1_err_px"][post] = [dets[r].l1_err_px for r in post]
+        for j, (a, b) in enumerate((("xl", "yl"), ("xr", "yr"))):
+            cols[a + "_px"][post], cols[b + "_px"][post] = V[:, j, 0], V[:, j, 1]
+            cols[a + "_m"][post], cols[b + "_m"][post] = Vm[:, j, 0], Vm[:, j, 1]
+    ok = np.zeros(n, bool)
+    flags = []
+    bad_flags = BAD_FLAGS | {"topology"}
+    t1f = t1.frame
+    for r, (i, d, pf, ph) in enumerate(zip(idxs, dets, pins_flags, phase, strict=True)):
         fl = list(d.flags)
         if pf:
             fl.append("pins_moved")
-        before_t1 = i < t1.frame
+        before_t1 = i < t1f
         if before_t1 and "pre_t1" not in fl:
             fl.append("pre_t1")
-        if d.phase == "pre" and not before_t1:
+        if ph == "pre" and not before_t1:
             fl.append("topology")
-        if d.phase == "pre":
-            cols["l_old_px"][r] = d.l_old_px
-        if d.phase == "post":
-            V = d.vertices
-            Vm = Vm_of[r]
-            cols["l1_px"][r] = d.l1_px
-            cols["l1_arc_px"][r] = d.l1_arc_px
-            cols["l1_err_px"][r] = d.l1_err_px
-            cols["l1_m"][r] = float(np.linalg.norm(Vm[1] - Vm[0]))
-            cols["l1_arc_m"][r] = arc_m[r]
-            cols["xl_px"][r], cols["yl_px"][r] = V[0]
-            cols["xr_px"][r], cols["yr_px"][r] = V[1]
-            cols["xl_m"][r], cols["yl_m"][r] = Vm[0]
-            cols["xr_m"][r], cols["yr_m"][r] = Vm[1]
-        from .detect import BAD_FLAGS
-
-        bad = set(fl) & (BAD_FLAGS | {"topology"})
-        ok[r] = d.phase == "post" and not bad
-        if d.phase == "none" and not fl:
+        ok[r] = ph == "post" and bad_flags.isdisjoint(fl)
+        if ph == "none" and not fl:
             fl.append("no_films")
         flags.append(";".join(dict.fromkeys(fl)))
     frame = np.asarray(idxs, dtype=int)
-    table = pd.DataFrame({"frame": frame, "t_s": frame / fps - t1.time_frames / fps, **cols,
-                          "ok": ok, "flags": flags})
-    from .l1table import L1_COLUMNS
-
-    return table[list(L1_COLUMNS)]
+    data = {"frame": frame, "t_s": frame / fps - t1.time_frames / fps, **cols, "ok": ok,
+            "flags": flags}
+    return pd.DataFrame({k: data[k] for k in L1_COLUMNS})

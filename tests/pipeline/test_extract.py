@@ -200,3 +200,16 @@ def test_compiled_and_reference_tables_agree(video, monkeypatch):
     assert list(a.table["flags"]) == list(b.table["flags"])
     np.testing.assert_array_equal(a.table["ok"], b.table["ok"])
     np.testing.assert_allclose(a.table["l1_px"], b.table["l1_px"], atol=0.02, equal_nan=True)
+
+
+def test_decoding_thread_stops_when_extraction_fails(tmp_path):
+    import threading
+
+    # decoding starts before the calibration; a calibration error must not leave it running
+    # (more frames than it decodes ahead, so that it would be waiting to hand them over)
+    fr = np.full((600, 120, 160), 128, np.uint8)
+    with pytest.raises(InputError, match="--scale") as exc:
+        extract(fr, fps=100.0)
+    # (the traceback, kept alive here, holds the extraction's frame and its frame iterator)
+    assert exc.value is not None
+    assert not any(t.name == "foamt1-decode" and t.is_alive() for t in threading.enumerate())

@@ -104,3 +104,37 @@ def test_array_frames_and_corrupt_folder_frame(tmp_path):
     assert got == [0, 1, 2] and f.stopped_at == 3
     with pytest.raises(InputError, match="frame 3"):
         f[3]
+
+
+@pytest.mark.parametrize("prefetch", [0, 1, 2, 5, 8, 64])
+def test_iter_frames_batched_hand_over_keeps_order_and_stops(tmp_path, prefetch):
+    import threading
+
+    p = tmp_path / "v.avi"
+    _write_video(p, n=16)
+    with open_frames(p) as v:
+        seq = list(v.iter_frames(3, 15, prefetch=prefetch))
+        assert [i for i, _ in seq] == list(range(3, 15))
+        assert [_bar(f) for _, f in seq] == list(range(3, 15))
+        # leaving early stops the decoding thread
+        gen = v.iter_frames(0, None, prefetch=prefetch)
+        assert next(gen)[0] == 0
+        gen.close()
+        assert not any(t.name == "foamt1-decode" and t.is_alive()
+                       for t in threading.enumerate())
+
+
+def test_iter_frames_reraises_after_the_frames_read():
+    class Failing(ArrayFrames):
+        def _iter_from(self, start, stop):
+            for i in range(start, stop):
+                if i == 6:
+                    raise RuntimeError("decoder died at 6")
+                yield i, self._get(i)
+
+    fr = Failing(np.zeros((10, 4, 4), np.uint8), fps=10.0)
+    got = []
+    with pytest.raises(RuntimeError, match="died at 6"):
+        for i, _ in fr.iter_frames(prefetch=8):
+            got.append(i)
+    assert got == [0, 1, 2, 3, 4, 5]
