@@ -1105,6 +1105,11 @@ def _reading(model, vdf, derived, correl, region, names, method) -> list[str]:
                      "the criterion crossing (propagated by refitting), but the profile region "
                      "is conditional on that crossing time and on t0 = 0, so it is too narrow; "
                      "prefer the joint method for intervals.")
+    notes.append("These error bars are statistical (residuals treated as independent). They do "
+                 "not include systematic, time-correlated errors of the measured l1 (from the "
+                 "image analysis) or of the simulation; on synthetic videos with known truth "
+                 "those moved lambda by 1-3 % and E by up to 0.6 % (docs/table1.md), more than "
+                 "the stated error where a parameter is fixed to a fraction of a per cent.")
     return notes
 
 

@@ -309,14 +309,22 @@ def table1_markdown(df, *, synthetic: bool = True, title: str = "Table I, replic
                 f"{_v(r['paper_mu_hat'])} | {_v(r['paper_E_hat'])} | "
                 f"{_v(r['paper_mu_label'])} ± 0.02 | {_v(r['paper_lambda_vf'])} |")
     lines += ["", "## Model comparison (same data)", "",
-              "| solution | λ VF+ST | λ VF only | reduced χ² VF+ST | reduced χ² VF | "
+              "| solution | λ VF+ST | λ VF only | √(reduced χ²) VF+ST | √(reduced χ²) VF | "
               "AIC VF+ST | AIC VF | BIC VF+ST | BIC VF |", "|---|---|---|---|---|---|---|---|---|"]
+
+    def _sqrt(x):
+        x = float(x)
+        return math.sqrt(x) if math.isfinite(x) and x >= 0 else math.nan
+
     for sol, r in df.iterrows():
         lines.append(f"| {sol} | {_v(r['lambda'], digits=4)} | {_v(r['lambda_vf'], digits=4)} | "
-                     f"{_v(r['redchi_vfst'], digits=4)} | {_v(r['redchi_vf'], digits=4)} | "
+                     f"{_v(_sqrt(r['redchi_vfst']), digits=3)} | "
+                     f"{_v(_sqrt(r['redchi_vf']), digits=3)} | "
                      f"{_v(r['aic_vfst'], digits=6)} | {_v(r['aic_vf'], digits=6)} | "
                      f"{_v(r['bic_vfst'], digits=6)} | {_v(r['bic_vf'], digits=6)} |")
-    lines += ["", "Lower AIC/BIC is better; a difference above ~10 is decisive.", ""]
+    lines += ["", "Lower AIC/BIC is better; a difference above ~10 is decisive. With uniform "
+              "weights (the default) √(reduced χ²) is the RMS residual as a fraction of the final "
+              "length; with `--weights errors`, in units of the stated errors.", ""]
     if synthetic:
         lines += ["## Replication criteria", "",
                   "λ within 3 % of the generating value; μ and E within 2 reported standard "
@@ -325,8 +333,13 @@ def table1_markdown(df, *, synthetic: bool = True, title: str = "Table I, replic
         lines += [f"- {ln}" for ln in _criteria_lines(df)] + [""]
     lines += ["## How well each value is determined", ""]
     lines += [f"- {ln}" for ln in _words(df)]
-    lines += ["", "The paper quotes ±0.02 on every entry; the uncertainties above are what these "
-              "data support (lmfit standard errors, propagated with the correlations).", "",
+    lines += ["", "The paper quotes ±0.02 on every entry. The uncertainties above are "
+              "statistical: lmfit standard errors (covariance scaled by the reduced χ²), "
+              "propagated with the correlations. They do not contain stage one's systematic, "
+              "time-correlated error, nor that of the simulator's discretisation; where a "
+              "parameter is fixed to a fraction of a per cent (BLG's Ê, both μ) those "
+              "systematics are larger than the stated error. With synthetic data the error "
+              "budget (below, when present) measures them.", "",
               "## Units", "", UNITS_NOTE, ""]
     return "\n".join(lines)
 
