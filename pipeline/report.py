@@ -70,6 +70,19 @@ def fit_figure(result, comparisons: Sequence = ()) -> bytes:
     return _fig_png(fig)
 
 
+def _plain_log_ticks(axis) -> None:
+    """Log axis spanning less than a decade: a few plain-number ticks instead of 1.3x10^0."""
+    from matplotlib.ticker import FormatStrFormatter, LogLocator, MaxNLocator, NullFormatter
+
+    lo, hi = sorted(axis.get_view_interval())
+    if lo > 0 and hi / lo < 10:
+        axis.set_major_locator(MaxNLocator(5))
+        axis.set_major_formatter(FormatStrFormatter("%.3g"))
+        axis.set_minor_formatter(NullFormatter())
+    else:
+        axis.set_major_locator(LogLocator())
+
+
 def region_figure(result) -> bytes | None:
     """The (mu_hat, E_hat) confidence region (68.3 / 95.4 / 99.7 %); a profile for one
     parameter; None without a region."""
@@ -85,6 +98,7 @@ def region_figure(result) -> bytes | None:
             ax.axhline(lev, ls="--", color="0.5")
             ax.text(x[0], lev, q, fontsize=8, va="bottom")
         ax.set_xscale("log")
+        _plain_log_ticks(ax.xaxis)
         ax.set_xlabel(reg.names[0])
         ax.set_ylabel("profile Δχ² / redchi")
         ax.set_ylim(0, max(10.0, min(50.0, float(np.nanmax(reg.dchi2)))))
@@ -102,6 +116,8 @@ def region_figure(result) -> bytes | None:
                             label="±1 stderr (linear)")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        _plain_log_ticks(ax.xaxis)
+        _plain_log_ticks(ax.yaxis)
         ax.set_xlabel(reg.names[0])
         ax.set_ylabel(reg.names[1])
         fig.colorbar(cs, ax=ax, label="confidence level")
