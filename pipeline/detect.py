@@ -137,10 +137,16 @@ class BranchFit:
     def n(self) -> np.ndarray:
         return np.array([-self.t[1], self.t[0]])
 
+    @functools.cached_property
+    def _floats(self) -> tuple[float, ...]:
+        """``(ox, oy, tx, ty, c0, c1, c2, c3)`` as Python floats (scalar evaluations: the
+        same float64 arithmetic as on numpy scalars, several times cheaper)."""
+        return tuple(self.origin.tolist() + self.t.tolist() + self.coef.tolist())
+
     def local(self, x: np.ndarray) -> tuple[float, float]:
-        dx = float(x[0]) - float(self.origin[0])
-        dy = float(x[1]) - float(self.origin[1])
-        tx, ty = float(self.t[0]), float(self.t[1])
+        ox, oy, tx, ty = self._floats[:4]
+        dx = float(x[0]) - ox
+        dy = float(x[1]) - oy
         return dx * tx + dy * ty, -dx * ty + dy * tx
 
     def b_at(self, a):
@@ -148,6 +154,9 @@ class BranchFit:
         return c[0] + a * (c[1] + a * (c[2] + a * c[3]))
 
     def slope_at(self, a):
+        if type(a) is float:
+            _, c1, c2, c3 = self._floats[4:]
+            return c1 + a * (2.0 * c2 + 3.0 * a * c3)
         c = self.coef
         return c[1] + a * (2.0 * c[2] + 3.0 * a * c[3])
 
@@ -167,7 +176,7 @@ class BranchFit:
 
     def tangent_at(self, a: float) -> np.ndarray:
         s = float(self.slope_at(a))
-        tx, ty = float(self.t[0]), float(self.t[1])
+        tx, ty = self._floats[2:4]
         dx, dy = tx - s * ty, ty + s * tx
         nd = math.hypot(dx, dy)
         return np.array([dx / nd, dy / nd])
@@ -1253,13 +1262,19 @@ def _fit_pieces_compiled(ridge, x0, y0, specs, live, grp, das, n_k, Bo, band, ap
     geo = np.zeros((K, 6))
     _nb_pieces(v, Bo, lo, hi, cen_k, j0, w0, w1, usable,
                float(app.threshold - app.base), float(hw), A, bp, st, coef, cov, geo)
+    packed = None
     for k, sp in enumerate(specs):
         if st[k]:
             g = geo[k]
-            out[live[k]] = BranchFit(
+            f = out[live[k]] = BranchFit(
                 origin=np.array(sp[0], float), t=np.array(sp[1], float), coef=coef[k],
                 cov=cov[k], a_lo=float(g[0]), a_hi=float(g[1]), n_bins=int(g[2]),
                 width_px=float(g[3]), amplitude=float(g[4]) + app.base, rms_px=float(g[5]))
+            if packed is None:
+                # BranchFit.packed of every piece at once (the same values: par holds
+                # origin and t as given)
+                packed = np.concatenate([par[:, :4], coef, cov.reshape(K, NC * NC)], axis=1)
+            f.__dict__["packed"] = packed[k]
     return out
 
 
@@ -1458,11 +1473,13 @@ def _solve_vertex(fits, x0, floor_var=1e-4):
     if len(fits) < 2:
         return None, None
     if USE_COMPILED:
+        P = np.empty((len(fits), 4 + NC + NC * NC))
+        for q, f in enumerate(fits):
+            P[q] = f.packed
         out = np.empty(6)
-        if not _nb_solve_vertex(np.stack([f.packed for f in fits]), float(x0[0]),
-                                float(x0[1]), float(floor_var), out):
+        if not _nb_solve_vertex(P, float(x0[0]), float(x0[1]), float(floor_var), out):
             return None, None
-        return out[:2].copy(), out[2:].reshape(2, 2).copy()
+        return out[:2], out[2:].reshape(2, 2)
     x, y = float(x0[0]), float(x0[1])
     pars = [(float(f.origin[0]), float(f.origin[1]), float(f.t[0]), float(f.t[1]),
              f.coef.tolist(), f.cov.tolist()) for f in fits]
@@ -1689,19 +1706,26 @@ def _init_prior(frame, cal, app, ex):
     return _Prior(phase, V, tang, np.zeros(4), max(4.0 * wg + 4.0, 8.0))
 
 
-def _window(app, cal, k, v, t, shape, has_pins=None):
+def _windows(app, cal, has_pins):
+    """Fit windows of one frame's pieces: ``win(k, v) -> (a_lo, a_hi)`` along lateral film
+    ``k`` from its vertex ``v`` (px): from the junction core out to ~15 film widths, cut
+    before the pin."""
     a_lo = app.a_min
     # longer pieces on noisy footage (more rows to average; the F-test adds the cubic term)
-    a_hi = a_lo + (max(60.0, 22.0 * app.width_px) if app.pre_sigma > 0
-                   else max(40.0, 15.0 * app.width_px))
-    if has_pins is None:
-        has_pins = cal is not None and cal.has_pins
-    if has_pins:
-        pk = cal.pins_px[k]
-        L = math.hypot(float(pk[0]) - float(v[0]), float(pk[1]) - float(v[1]))
-        rp = cal.pin_radius_px if math.isfinite(cal.pin_radius_px) else 0.0
-        a_hi = min(a_hi, 0.6 * L, L - rp - 3.0 * app.width_px - 2.0)
-    return a_lo, a_hi
+    a_hi0 = a_lo + (max(60.0, 22.0 * app.width_px) if app.pre_sigma > 0
+                    else max(40.0, 15.0 * app.width_px))
+    if not has_pins:
+        return lambda k, v: (a_lo, a_hi0)
+    pins = cal.pins_px.tolist()
+    rp = cal.pin_radius_px if math.isfinite(cal.pin_radius_px) else 0.0
+    w3 = 3.0 * app.width_px
+
+    def win(k, v):
+        pk = pins[k]
+        L = math.hypot(pk[0] - float(v[0]), pk[1] - float(v[1]))
+        return a_lo, min(a_hi0, 0.6 * L, L - rp - w3 - 2.0)
+
+    return win
 
 
 def detect_frame(frame: np.ndarray, calibration, appearance: Appearance,
@@ -1802,17 +1826,18 @@ def _unit_steps(n: int) -> np.ndarray:
 
 def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
     h, w = frame.shape[:2]
-    hp = cal is not None and cal.has_pins
+    hp = cal is not None and all(map(math.isfinite, cal.pins_px.ravel().tolist()))
     V = pr.vertices.copy()
     tang = pr.tangents.copy()
     curv = pr.curv.copy()
     phase = pr.phase
     tol = pr.tol
+    win = _windows(app, cal, hp)
     # ROI: all windows and the central film
     pts = [V[0], V[1]]
     for k in range(4):
         v = V[(_POST_V if phase == "post" else _PRE_V)[k]]
-        _, a_hi = _window(app, cal, k, v, tang[k], frame.shape, hp)
+        _, a_hi = win(k, v)
         pts.append(v + tang[k] * (a_hi + tol))
     P = np.array(pts)
     # generous margin: the films may have turned since the prediction
@@ -1840,7 +1865,7 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         for k in range(4):
             v = V[vidx[k]].copy()
             other = V[1 - vidx[k]].copy()
-            a_lo, a_hi = _window(app, cal, k, v, tang[k], frame.shape, hp)
+            a_lo, a_hi = win(k, v)
             f = fits[k]
             a_v = f.local(v)[0] if f is not None and not wide else 0.0
             if f is None or wide or abs(f.slope_at(a_v)) > 0.3:
@@ -1923,8 +1948,9 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
     flags = []
     if phase == "pre":
         flags.append("pre_t1")
-    if not (0 <= V[:, 0].min() and V[:, 0].max() <= w - 1 and 0 <= V[:, 1].min()
-            and V[:, 1].max() <= h - 1):
+    (vx0, vy0), (vx1, vy1) = V.tolist()
+    if not (0 <= vx0 <= w - 1 and 0 <= vx1 <= w - 1 and 0 <= vy0 <= h - 1
+            and 0 <= vy1 <= h - 1):
         flags.append("out_of_frame")
     if any(f is None for f in fits):
         flags.append("no_films")

@@ -360,3 +360,40 @@ def test_width_measured_without_pins(film_w):
     assert abs(app.width_px - film_w) < 0.6, app.width_px
     for d, (_, r) in zip(_track(fr, c, app), truth.iterrows(), strict=True):
         assert d.l1_px == pytest.approx(r.l1_px, abs=0.2)
+
+
+def test_branch_fit_shortcuts_are_bit_identical():
+    """The per-frame shortcuts (``packed`` filled by the compiled fit, scalar evaluation on
+    Python floats, the fit windows' per-frame constants) give exactly the plain
+    numpy/dataclass values."""
+    truth, fr, c, app = _setup(sy.demo_shapes(bow=0.1), [0.05, 0.06], width_px=480,
+                               noise=0.01)
+    d = de.detect_frame(fr[1], c, app, de.detect_frame(fr[0], c, app))
+    assert d.phase == "post"
+    fits = [f for f in d.branches if f is not None]
+    assert len(fits) == 5
+    for f in fits:
+        full = np.concatenate([f.origin, f.t, f.coef, f.cov.ravel()])
+        np.testing.assert_array_equal(f.packed, full)
+        for a in (-3.7, 0.0, 0.4142, 25.0):
+            c0, c1, c2, c3 = (np.float64(x) for x in f.coef)
+            assert f.slope_at(a) == c1 + a * (2.0 * c2 + 3.0 * a * c3)
+            assert f.slope_at(a) == float(f.slope_at(np.float64(a)))
+        x = np.array([f.origin[0] + 3.3, f.origin[1] - 1.1])
+        dx, dy = float(x[0]) - float(f.origin[0]), float(x[1]) - float(f.origin[1])
+        tx, ty = float(f.t[0]), float(f.t[1])
+        assert f.local(x) == (dx * tx + dy * ty, -dx * ty + dy * tx)
+    win = de._windows(app, c, True)
+    base = app.a_min + (max(60.0, 22.0 * app.width_px) if app.pre_sigma > 0
+                        else max(40.0, 15.0 * app.width_px))
+    cut = 0
+    for k in range(4):
+        pk = c.pins_px[k]
+        for s in (1.0, 0.5, 0.3):  # the vertex, and points closer to the pin
+            v = pk + s * (d.vertices[(0, 0, 1, 1)[k]] - pk)
+            L = math.hypot(float(pk[0]) - float(v[0]), float(pk[1]) - float(v[1]))
+            want = min(base, 0.6 * L, L - c.pin_radius_px - 3.0 * app.width_px - 2.0)
+            assert win(k, v) == (app.a_min, want)
+            cut += want < base
+    assert cut >= 4  # the pin cut is exercised, not only the default length
+    assert de._windows(app, c, False)(0, d.vertices[0]) == (app.a_min, base)
