@@ -26,7 +26,8 @@ within +-1 frame, throughput >= 50 %.
 Usage: ``.venv/bin/python benchmarks/bench_extract.py [--quick] [--videos DIR] [--only TEXT]``
 (``--videos``: render into DIR and reuse what is already there, e.g. to time two versions of
 the code on the same files; ``--only``: the cases whose name contains TEXT, no bundled
-videos); ``--sweep``: the robustness sweep instead (film width, pin size,
+videos); ``--detector VIDEO``: single-threaded CPU time of the tracked detector and of the
+frame iteration on one video; ``--sweep``: the robustness sweep instead (film width, pin size,
 camera roll, contrast, w, blurred reflected light; accuracy only).
 """
 
@@ -203,11 +204,49 @@ def sweep() -> int:
     return 0
 
 
+def detector_only(video: Path, reps: int = 9) -> int:
+    """Single-threaded CPU time of the tracked detector (``detect_frame`` on frames 20.. with
+    the previous two detections given, frames in memory), and of iterating the frames
+    (decoding thread + grey conversion, consumer doing nothing) against plain decoding; min and
+    median over ``reps`` repetitions (the min is the least disturbed by other jobs)."""
+    import cv2
+
+    from pipeline.detect import detect_frame
+    from pipeline.extract import extract
+    from pipeline.frames import open_frames
+
+    cv2.setNumThreads(1)
+    with open_frames(video) as fr:
+        arr = np.stack([f for _, f in fr.iter_frames()])
+        fps = fr.fps
+    res = extract(arr, fps=fps)
+    cal, app, dets = res.calibration, res.appearance, res.detections
+    det, it, dec = [], [], []
+    for _ in range(reps):
+        c0 = time.process_time()
+        for i in range(20, len(arr)):
+            detect_frame(arr[i], cal, app, dets[i - 1], dets[i - 2])
+        det.append((time.process_time() - c0) / (len(arr) - 20))
+        c0 = time.process_time()
+        with open_frames(video) as fr:
+            n = sum(1 for _ in fr.iter_frames())
+        it.append((time.process_time() - c0) / n)
+        dec.append(decode_only(video)[1] / n)
+    for name, v in (("tracked detect_frame", det), ("iter_frames (thread + grey)", it),
+                    ("plain cv2 decoding", dec)):
+        print(f"{name}: CPU {1e6 * min(v):.0f} us/frame min, {1e6 * statistics.median(v):.0f} "
+              f"median of {reps}")
+    print(f"load average {os.getloadavg()[0]:.2f}")
+    return 0
+
+
 def main(argv) -> int:
     import platform
 
     if "--sweep" in argv:
         return sweep()
+    if "--detector" in argv:
+        return detector_only(Path(argv[argv.index("--detector") + 1]))
     quick = "--quick" in argv
     print(f"python {platform.python_version()}, {platform.machine()}; all videos SYNTHETIC")
     rows = []
