@@ -910,16 +910,23 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
                 Jtp = np.zeros(len(basic))
                 tp0 = problem.t_p
                 outs = []
-                for sign in (1.0, -1.0):
-                    problem.t_p = tp0 + sign * s_tp
-                    if names:
-                        _, rr = _minimize(problem, best.copy(), tol=1e-6)
-                        pb = rr.params
-                    else:
-                        pb = best
-                    outs.append(np.array([problem.T_of(pb)]
-                                         + [float(pb[n].value) for n in names]))
+                try:
+                    for sign in (1.0, -1.0):
+                        problem.t_p = tp0 + sign * s_tp
+                        if names:
+                            _, rr = _minimize(problem, best.copy(), tol=1e-6)
+                            pb = rr.params
+                        else:
+                            pb = best
+                        outs.append(np.array([problem.T_of(pb)]
+                                             + [float(pb[n].value) for n in names]))
+                except (ValueError, RuntimeError) as exc:  # SurrogateError is a RuntimeError
+                    outs = []
+                    msg.append(f"timing noise of the {criterion:g} crossing NOT propagated: the "
+                               f"refit at t_p +- {s_tp:.3g} s failed ({type(exc).__name__}: "
+                               f"{exc}); the stderr values are too small")
                 problem.t_p = tp0
+            if slope > 0 and outs:
                 Jtp = (outs[0] - outs[1]) / (2 * s_tp)
                 bcov = bcov + np.outer(Jtp, Jtp) * s_tp ** 2
                 msg.append(f"uncertainties include the timing noise of the {criterion:g} "
