@@ -53,9 +53,11 @@ CASES = ("SDS", "BLG")
 QUANTITIES = ("lambda", "mu_hat", "E_hat", "mu", "E")
 LABELS = {"lambda": "λ", "mu_hat": "μ̂", "E_hat": "Ê", "mu": "μ = μ̂λ", "E": "E = Êγ"}
 TARGET = 0.05
-#: Start of every fit in the study: the paper's reference case, not the truth (one start point
-#: instead of the default 3x3 grid, to keep the study affordable).
-START = {"mu_hat": 1.0, "E_hat": 1.0}
+#: Start of every fit in the study: None = the fit's default (the best of its 3x3 start grid,
+#: then valley descents), i.e. what a user gets. A single start at (1, 1) was used before: on
+#: BLG-like curves at this noise the chi2 valley along mu_hat is so flat that one descent from
+#: there stopped at a worse chi2 than the default in 3 of 4 seeds (mu_hat 4-16 instead of 1-2).
+START = None
 
 
 def truth_of(case: str) -> dict:
@@ -417,8 +419,8 @@ def build_page(res: dict) -> str:
     L += ["## Monte Carlo check, and joint vs paper method", "",
           "Noisy SYNTHETIC curves from a direct simulation at the truth (the fits read the "
           "interpolated surrogate, so surrogate error is included), T1 between two frames at a "
-          "random sub-frame offset, fitted by `pipeline.fit.fit_l1` with both methods, each fit "
-          "started at (μ̂, Ê) = (1, 1), the paper's reference case.", "",
+          "random sub-frame offset, fitted by `pipeline.fit.fit_l1` with both methods from the "
+          "fit's default start (the best of its 3×3 start grid, then valley descents).", "",
           "| truth | method | fits (failed) | quantity | bias | RMS error | scatter | median "
           "reported se | linear prediction | coverage of ±2 se |",
           "|---|---|---|---|---|---|---|---|---|---|"]
