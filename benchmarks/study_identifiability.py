@@ -356,8 +356,8 @@ def build_page(res: dict) -> str:
          "`benchmarks/study_identifiability.py`"
          f" in {res['wall_s']:.0f} s on this machine ({res['machine']}).", "",
          "Times are in units of T_λ = λ d1²/γ_eq, so the results hold for any solution with the "
-         "same (μ̂, Ê): 'frames per T_λ' is the frame rate times T_λ (SDS at 1000 fps: 32; BLG "
-         "at 200 fps: 25), the window is the record after the T1. Noise σ is in units of the "
+         "same (μ̂, Ê): 'frames per T_λ' is the frame rate times T_λ (SDS at 1000 fps: 31; BLG "
+         "at 500 fps: 63), the window is the record after the T1. Noise σ is in units of the "
          "final length (0.35 px on a 216 px final length is σ = 0.0016).", "",
          "Method: linearised least squares (σ² (JᵀJ)⁻¹, five free parameters T_λ, μ̂, Ê, t0 and "
          "the final length, as in the joint fit), checked by Monte Carlo fits below.", "",

@@ -1217,7 +1217,8 @@ def fit_l1(table, *, gamma_eq: float, d1_m: float = 0.04, w: float, l0: float = 
     ----------
     table : DataFrame
         Columns ``t_s`` (s since the T1) and ``l1_m`` (m) or ``l1_norm`` (l1 / final length);
-        optional ``l1_err_m`` (m, per-point uncertainty, used as weights) and ``ok``
+        optional ``l1_err_m`` (m, per-point uncertainty; weights with ``weights="errors"``),
+        ``ok``
         (rows with False dropped). Rows with NaN are dropped and counted; rows with
         ``t_s < 0`` are not fitted.
     gamma_eq : float

@@ -5,7 +5,7 @@ Accepted CSV columns
 ``t_s`` (s since the T1; negative before) and exactly one length column, in this order of
 preference: ``l1_m`` (m), ``l1_px`` (pixels; needs a scale, ``px_per_m``, from the option or the
 sidecar), ``l1_norm`` (l1 / final length). Optional: ``l1_err_m`` (m; or ``l1_err_px`` with a
-scale), used as fit weights when every value is positive, ``ok`` (bool),
+scale), used as fit weights with ``weights="errors"`` when every value is positive, ``ok`` (bool),
 ``frame``, ``flags``. Anything else is ignored; a table without ``t_s`` or a length column is an
 :class:`~pipeline.errors.InputError` that lists the columns found.
 
