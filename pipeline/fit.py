@@ -819,9 +819,12 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
             p0 = problem.make_params(c, T0)
             chi = _profile_chi2(problem, p0, c)
             tried.append(f"start {c or '(no shape parameters)'}: chi2 {chi:.4g}")
-            scored.append((chi, len(scored), c, T0))
-        scored.sort(key=lambda x: (x[0], x[1]))
-        _, _, c, T0 = scored[0]
+            scored.append((chi, c, T0))
+        scored.sort(key=lambda x: x[0])  # stable: ties keep the grid order
+        _, c, T0 = scored[0]
+        # the valley (see _minimize_tq) is descended from every start close to the best
+        descents = [(c_i, T_i) for chi_i, c_i, T_i in scored[:N_DESCENTS]
+                    if math.isfinite(chi_i) and chi_i <= DESCENT_CHI2_FACTOR * scored[0][0]]
         if names:
             for r in runs:
                 r.surrogate.prefetch(r.surrogate.stencil_nodes(
@@ -833,9 +836,7 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
             # N_DESCENTS starts, keep the lowest chi2, then polish (and get the covariance)
             # in the reported parametrisation
             best_q, best_qchi = None, math.inf
-            for chi0, _, c_i, T_i in scored[:N_DESCENTS]:
-                if not math.isfinite(chi0) or chi0 > DESCENT_CHI2_FACTOR * scored[0][0]:
-                    continue
+            for c_i, T_i in descents:
                 p_i, chi_i, r_i = _minimize_tq(problem, problem.make_params(c_i, T_i))
                 tried.append(f"t_q descent from {c_i}: chi2 {chi_i:.6g} ({r_i.message})")
                 if chi_i < best_qchi:
@@ -845,9 +846,7 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
         mini = res = None
         if method == "paper" and names:
             # the same valley (through T_lambda = t_p / tau_p(theta)): several descents too
-            for chi0, _, c_i, T_i in scored[:N_DESCENTS]:
-                if not math.isfinite(chi0) or chi0 > DESCENT_CHI2_FACTOR * scored[0][0]:
-                    continue
+            for c_i, T_i in descents:
                 m_i, r_i = _minimize(problem, problem.make_params(c_i, T_i), tol=tol)
                 tried.append(f"leastsq from {c_i}: chi2 {r_i.chisqr:.6g} ({r_i.message})")
                 if r_i.success and (res is None or r_i.chisqr < res.chisqr):
