@@ -27,7 +27,9 @@ Usage: ``.venv/bin/python benchmarks/bench_extract.py [--quick] [--videos DIR] [
 (``--videos``: render into DIR and reuse what is already there, e.g. to time two versions of
 the code on the same files; ``--only``: the cases whose name contains TEXT, no bundled
 videos); ``--detector VIDEO``: single-threaded CPU time of the tracked detector and of the
-frame iteration on one video; ``--sweep``: the robustness sweep instead (film width, pin size,
+frame iteration on one video; ``--compare OTHER_CHECKOUT [--videos DIR]``: throughput of
+this code against another checkout's (e.g. ``git worktree add /tmp/before COMMIT``) in one run,
+alternated with plain decoding; ``--sweep``: the robustness sweep instead (film width, pin size,
 camera roll, contrast, w, blurred reflected light; accuracy only).
 """
 
@@ -156,6 +158,92 @@ def timed_extract(path: Path):
     return time.perf_counter() - w0, time.process_time() - c0, res
 
 
+_WORKER = """
+import json, sys, time
+sys.path.insert(0, sys.argv[1])
+from pipeline.extract import extract
+import pipeline.extract as pe
+print(json.dumps({"module": pe.__file__}), flush=True)
+for line in sys.stdin:
+    w0, c0 = time.perf_counter(), time.process_time()
+    r = extract(line.strip(), keep_detections=False)
+    print(json.dumps({"wall": time.perf_counter() - w0, "cpu": time.process_time() - c0,
+                      "n": len(r.table)}), flush=True)
+"""
+
+
+class Worker:
+    """A process extracting with the code of checkout ``root`` (its ``pipeline``), timed in
+    that process: two versions of the code timed in one run, alternated with plain decoding."""
+
+    def __init__(self, root: Path):
+        import subprocess
+
+        self.root = Path(root).resolve()
+        self.p = subprocess.Popen([sys.executable, "-c", _WORKER, str(self.root)],
+                                  stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                  cwd=str(self.root))
+        module = json.loads(self.p.stdout.readline())["module"]
+        if not module.startswith(str(self.root)):
+            raise RuntimeError(f"worker for {self.root} imported {module}")
+
+    def extract(self, path: Path) -> tuple[float, float]:
+        self.p.stdin.write(f"{path}\n")
+        self.p.stdin.flush()
+        line = self.p.stdout.readline()
+        if not line:
+            raise RuntimeError(f"extraction worker for {self.root} died on {path}")
+        d = json.loads(line)
+        return d["wall"], d["cpu"]
+
+    def close(self) -> None:
+        self.p.stdin.close()
+        self.p.wait(timeout=30)
+
+
+def compare(other: Path, videos: Path, reps: int = 7) -> int:
+    """Throughput of this checkout against ``other`` (e.g. a ``git worktree`` of an earlier
+    commit) in ONE run: per 640x480 video in ``videos`` (rendered as by the main benchmark if
+    missing), ``reps`` rounds of plain decoding, extraction with this code, extraction with the
+    other code, in turn (order swapped every round); medians, wall and CPU; load average."""
+    videos.mkdir(parents=True, exist_ok=True)
+    paths = [render(videos, name, c) for name, c in cases(False) if c["width_px"] == 640]
+    if "--only" not in sys.argv:
+        paths += sorted(p for p in (ROOT / "data").glob("*/*_synthetic.*")
+                        if p.suffix in (".avi", ".mp4"))
+    new, old = Worker(ROOT), Worker(other)
+    print(f"after = {ROOT}, before = {Path(other).resolve()}; medians of {reps} alternated "
+          "rounds; all videos SYNTHETIC")
+    print("| video | frames | decode ms/frame wall / CPU | before: extract ms/frame wall / CPU "
+          "| after: extract ms/frame wall / CPU | throughput wall, before -> after | "
+          "throughput CPU, before -> after | load avg |")
+    print("|---|---|---|---|---|---|---|---|")
+    try:
+        for path in paths:
+            for w in (new, old):
+                w.extract(path)  # warm-up (numba, caches, file in the page cache)
+            t = {"dec": [], "new": [], "old": []}
+            load = [os.getloadavg()[0]]
+            for i in range(reps):
+                a, b, n = decode_only(path)
+                t["dec"].append((a, b))
+                for key in (("new", "old") if i % 2 == 0 else ("old", "new")):
+                    t[key].append((new if key == "new" else old).extract(path))
+            load.append(os.getloadavg()[0])
+            med = {k: (statistics.median(x[0] for x in v), statistics.median(x[1] for x in v))
+                   for k, v in t.items()}
+            d, o, e = med["dec"], med["old"], med["new"]
+            print(f"| {path.name} | {n} | {1e3 * d[0] / n:.2f} / {1e3 * d[1] / n:.2f} | "
+                  f"{1e3 * o[0] / n:.2f} / {1e3 * o[1] / n:.2f} | "
+                  f"{1e3 * e[0] / n:.2f} / {1e3 * e[1] / n:.2f} | "
+                  f"{d[0] / o[0]:.2f} -> **{d[0] / e[0]:.2f}** | {d[1] / o[1]:.2f} -> "
+                  f"{d[1] / e[1]:.2f} | {min(load):.1f}-{max(load):.1f} |", flush=True)
+    finally:
+        new.close()
+        old.close()
+    return 0
+
+
 def sweep() -> int:
     """Robustness sweep, in-memory SYNTHETIC frames: 480 px, 300 fps, 40 post-T1 frames after 5
     pre-T1 frames with the rod moving; one property changed at a time."""
@@ -245,6 +333,12 @@ def main(argv) -> int:
 
     if "--sweep" in argv:
         return sweep()
+    if "--compare" in argv:
+        vids = Path(argv[argv.index("--videos") + 1]) if "--videos" in argv else None
+        if vids is None:
+            with tempfile.TemporaryDirectory(prefix="foamt1-bench-") as td:
+                return compare(Path(argv[argv.index("--compare") + 1]), Path(td))
+        return compare(Path(argv[argv.index("--compare") + 1]), vids)
     if "--detector" in argv:
         return detector_only(Path(argv[argv.index("--detector") + 1]))
     quick = "--quick" in argv

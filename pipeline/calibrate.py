@@ -22,6 +22,7 @@ similarity. When the pins are outside the frame (tight high-speed crops) use
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import math
@@ -374,6 +375,21 @@ def _rect_score(P: np.ndarray) -> float:
     return best
 
 
+@functools.lru_cache(maxsize=1)
+def _pin_sampling() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Constants of :func:`refine_pin` (read-only): the 90 ray directions, the sample offsets
+    of the inside level (disc of radius 1/2, in units of the pin radius) and the 72 ring
+    angles (the ring is at 1.6 r + 2 .. 2 r + 3)."""
+    th = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    dirs = np.c_[np.cos(th), np.sin(th)]
+    gi = np.linspace(-0.5, 0.5, 7)
+    disc = np.array([(x, y) for x in gi for y in gi if x * x + y * y <= 0.25])
+    ring_th = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    for a in (dirs, disc, ring_th):
+        a.setflags(write=False)
+    return dirs, disc, ring_th
+
+
 def refine_pin(frame: np.ndarray, centre, radius: float, *,
                rounds: int = 2) -> tuple[np.ndarray, float]:
     """Sub-pixel pin centre and radius from the disc's edge.
@@ -389,15 +405,9 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
     c = np.array([float(centre[0]), float(centre[1])])
     r = float(radius)
     img = np.asarray(frame)  # converted to float32 per ROI only (no whole-frame copy)
-    th = np.linspace(0, 2 * np.pi, 90, endpoint=False)
-    dirs = np.c_[np.cos(th), np.sin(th)]
-    from .detect import _bilinear
-
-    # sample offsets for the inside level (disc of radius r/2) and the ring (1.6r+2 .. 2r+3)
-    gi = np.linspace(-0.5, 0.5, 7)
-    disc = np.array([(x, y) for x in gi for y in gi if x * x + y * y <= 0.25])
-    ring_th = np.linspace(0, 2 * np.pi, 72, endpoint=False)
+    dirs, disc, ring_th = _pin_sampling()
     from . import detect as _de
+    from .detect import _bilinear
 
     for _ in range(rounds):
         R = int(math.ceil(2.2 * r + 4))

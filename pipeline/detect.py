@@ -182,6 +182,16 @@ class BranchFit:
         return np.array([dx / nd, dy / nd])
 
 
+def _new_fit(origin, t, coef, cov, a_lo, a_hi, n_bins, width_px, amplitude,
+             rms_px) -> BranchFit:
+    """``BranchFit(...)`` with the same fields, without the frozen dataclass's ``__init__``
+    (one ``object.__setattr__`` per field: ~6 us, five pieces a frame)."""
+    f = object.__new__(BranchFit)
+    f.__dict__.update(origin=origin, t=t, coef=coef, cov=cov, a_lo=a_lo, a_hi=a_hi,
+                      n_bins=n_bins, width_px=width_px, amplitude=amplitude, rms_px=rms_px)
+    return f
+
+
 @dataclass(frozen=True)
 class Detection:
     """Everything found in one frame.
@@ -362,7 +372,7 @@ def _median_mad(r: np.ndarray) -> tuple[float, float]:
     unsigned integer images (a full-frame sort-based median costs ~5 ms)."""
     if r.dtype in (np.uint8, np.uint16):
         n = r.size
-        counts = np.bincount(r.ravel())
+        counts = _histogram(r)
         cum = np.cumsum(counts)
         lo, hi = np.searchsorted(cum, [(n - 1) // 2, n // 2], side="right")
         # histogram of the deviations from the histogram itself: a median that may be a
@@ -375,12 +385,23 @@ def _median_mad(r: np.ndarray) -> tuple[float, float]:
     return med, float(np.median(np.abs(r - med)))
 
 
+def _histogram(img: np.ndarray) -> np.ndarray:
+    """``np.bincount(img.ravel())`` of an unsigned integer image (int64 counts, trailing
+    zeros possibly); ``cv2.calcHist`` for 8-bit images (~4x faster; its float32 counts are
+    exact below 2**24 pixels)."""
+    if img.dtype == np.uint8 and img.size < 1 << 24:
+        import cv2
+
+        h = cv2.calcHist([np.ascontiguousarray(img)], [0], None, [256], [0, 256])
+        return h.ravel().astype(np.int64)
+    return np.bincount(img.ravel())
+
+
 def _int_percentiles(img: np.ndarray, qs) -> list[float]:
     """``np.percentile(img, qs)`` (linear interpolation) of an unsigned integer image, from its
     histogram."""
-    flat = img.ravel()
-    n = flat.size
-    cum = np.cumsum(np.bincount(flat))
+    n = img.size
+    cum = np.cumsum(_histogram(img))
     out = []
     for q in qs:
         pos = q / 100.0 * (n - 1)
@@ -1266,10 +1287,10 @@ def _fit_pieces_compiled(ridge, x0, y0, specs, live, grp, das, n_k, Bo, band, ap
     for k, sp in enumerate(specs):
         if st[k]:
             g = geo[k]
-            f = out[live[k]] = BranchFit(
-                origin=np.array(sp[0], float), t=np.array(sp[1], float), coef=coef[k],
-                cov=cov[k], a_lo=float(g[0]), a_hi=float(g[1]), n_bins=int(g[2]),
-                width_px=float(g[3]), amplitude=float(g[4]) + app.base, rms_px=float(g[5]))
+            a_lo, a_hi, n_bins, width, amp, rms = g.tolist()
+            f = out[live[k]] = _new_fit(
+                np.array(sp[0], float), np.array(sp[1], float), coef[k], cov[k], a_lo, a_hi,
+                int(n_bins), width, amp + app.base, rms)
             if packed is None:
                 # BranchFit.packed of every piece at once (the same values: par holds
                 # origin and t as given)

@@ -12,6 +12,7 @@ import itertools
 import json
 import logging
 import math
+import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -135,7 +136,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     from .t1 import T1NotFound, find_t1, manual_t1
 
     own = False
-    gen = None
+    gen = probe = None
     if isinstance(frames, (str, Path)):
         frames = open_frames(frames, fps=fps)
         own = True
@@ -158,30 +159,24 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         # --- calibration (pins at their final place: reference frames at the end)
         moving = False
         pins0 = None
-        last_img = None
-        last_i = start
         # the last readable frame (pins at their final place); a truncated video is probed
-        # backwards
-        for frac in (1.0, 0.9, 0.75, 0.5, 0.25):
-            i = start + int(round(frac * (stop - 1 - start)))
-            if i <= start:
-                break
-            try:
-                last_img, last_i = frames[i], i
-                break
-            except InputError:
-                continue
-        # decoding starts now, in its thread, while the calibration and the appearance are
-        # measured here (~30 ms per video, the time to decode 50-100 640x480 frames)
-        gen = frames.iter_frames(start, stop, prefetch=_prefetch(first))
-        head = next(gen, None)
+        # backwards. Seeking costs as much as decoding ~16 frames (6-10 ms for 640x480
+        # mp4v): it runs in a thread while the first frame's pins are measured here.
+        probe = _LastFrame(frames, start, stop)
+        probe.start()
+        cal_first = cal_last = err = None
         if calibration is None:
-            cal_first = cal_last = err = None
             try:
                 cal_first = calibrate_frame(first, d1_m, mode=device_frame,
                                             fixed_side=fixed_side, where=f"frame {start}")
             except InputError as exc:
                 err = exc
+        last_img, last_i = probe.result()
+        # decoding starts now, in its thread (after the probe: they share the reader), while
+        # the calibration and the appearance are measured here
+        gen = frames.iter_frames(start, stop, prefetch=_prefetch(first))
+        head = next(gen, None)
+        if calibration is None:
             if last_img is not None:
                 try:
                     cal_last = calibrate_frame(last_img, d1_m, mode=device_frame,
@@ -250,6 +245,8 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         stopped_at = frames.stopped_at
         stop_reason = frames.stop_reason
     finally:
+        if probe is not None:
+            probe.join()  # it reads with the same reader: done before the reader is closed
         if gen is not None:
             gen.close()  # stops the decoding thread (an error above may have left it running)
         if own:
@@ -298,6 +295,37 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     return ExtractionResult(table=table, meta=meta, calibration=cal, appearance=app,
                             detections=tuple(rows_det) if keep_detections else (), t1=t1,
                             stopped_at=stopped_at, message=msg)
+
+
+class _LastFrame(threading.Thread):
+    """Read the last readable frame of ``frames[start:stop]`` in a thread (probing backwards
+    at 90, 75, 50, 25 % of the range if the end cannot be decoded)."""
+
+    def __init__(self, frames, start: int, stop: int):
+        super().__init__(name="foamt1-last-frame", daemon=True)
+        self.frames, self.start_, self.stop_ = frames, start, stop
+        self.img, self.i, self.exc = None, start, None
+
+    def run(self) -> None:
+        start, stop = self.start_, self.stop_
+        try:
+            for frac in (1.0, 0.9, 0.75, 0.5, 0.25):
+                i = start + int(round(frac * (stop - 1 - start)))
+                if i <= start:
+                    break
+                try:
+                    self.img, self.i = self.frames[i], i
+                    break
+                except InputError:
+                    continue
+        except BaseException as exc:  # re-raised by result()
+            self.exc = exc
+
+    def result(self) -> tuple[np.ndarray | None, int]:
+        self.join()
+        if self.exc is not None:
+            raise self.exc
+        return self.img, self.i
 
 
 def _prefetch(frame: np.ndarray, budget_bytes: int = 64 << 20) -> int:

@@ -42,6 +42,37 @@ def _to_grey(img: np.ndarray) -> np.ndarray:
     raise ValueError(f"unsupported frame shape {img.shape}")
 
 
+def decode_threads() -> int:
+    """Decoder threads for a video: one core fewer than this process may use (at least 1).
+
+    The frames are consumed by a detector running on another core; FFmpeg's default (one
+    thread per core) oversubscribes the cores then: on 2 cores, mp4v 640x480 decoding took
+    0.35-0.68 ms of CPU per frame with 2 threads against 0.31 ms with 1 (same frames).
+    """
+    try:
+        n = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        n = os.cpu_count() or 1
+    return max(1, n - 1)
+
+
+def _open_capture(path: Path):
+    """``cv2.VideoCapture`` of ``path`` with :func:`decode_threads` decoder threads (a backend
+    that rejects the setting opens the file with its defaults)."""
+    import cv2
+
+    cap = None
+    prop = getattr(cv2, "CAP_PROP_N_THREADS", None)
+    if prop is not None:
+        try:
+            cap = cv2.VideoCapture(str(path), cv2.CAP_ANY, [prop, decode_threads()])
+        except cv2.error:
+            cap = None
+    if cap is None or not cap.isOpened():
+        cap = cv2.VideoCapture(str(path))
+    return cap
+
+
 class FrameSequence(Sequence):
     """Base class: ``len``, ``seq[i]`` (an array), ``seq[a:b]``/``seq[[i, j]]`` (a lazy view),
     ``iter_frames()``, context manager.
@@ -237,7 +268,7 @@ class VideoFrames(FrameSequence):
                              fix="check the path (videos: .avi .mp4 .mov; or a frame folder)")
         if not os.access(self.path, os.R_OK):
             raise InputError("file not readable (permissions)", where=str(self.path))
-        self._cap = cv2.VideoCapture(str(self.path))
+        self._cap = _open_capture(self.path)
         if not self._cap.isOpened():
             raise InputError("not a video OpenCV can open", where=str(self.path),
                              fix="convert it (e.g. ffmpeg -i in.xxx -c:v mjpeg out.avi) or give "
