@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import functools
 import math
-import statistics
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -411,10 +410,22 @@ def _int_percentiles(img: np.ndarray, qs) -> list[float]:
     return out
 
 
-def _pin_circle(cal, k, r, n=360):
+@functools.lru_cache(maxsize=4)
+def _circle(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``th = linspace(0, 2 pi, n, endpoint=False)``, ``cos(th)``, ``sin(th)`` and the unit
+    directions ``c_[cos, sin]`` (read-only, cached: ~0.1 ms per pin and call otherwise)."""
     th = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    cs, sn = np.cos(th), np.sin(th)
+    dirs = np.c_[cs, sn]
+    for a in (th, cs, sn, dirs):
+        a.setflags(write=False)
+    return th, cs, sn, dirs
+
+
+def _pin_circle(cal, k, r, n=360):
+    th, cs, sn, _ = _circle(n)
     c = cal.pins_px[k]
-    return th, c[0] + r * np.cos(th), c[1] + r * np.sin(th)
+    return th, c[0] + r * cs, c[1] + r * sn
 
 
 def _polarity_score(r, cal, med, noise):
@@ -545,7 +556,7 @@ def _trace_from_pin(r, cal, k, thr, *, width_guess, max_len):
     centre = pins.mean(axis=0)
     to_c = centre - c
     to_c /= np.linalg.norm(to_c)
-    dirs = np.c_[np.cos(th), np.sin(th)]
+    dirs = _circle(len(th))[3]
     inward = dirs @ to_c > math.cos(math.radians(100))
     v = np.where(inward, v, -np.inf)
     j = int(np.argmax(v))
@@ -858,8 +869,9 @@ def _nb_pieces(v, Bo, lo, hi, cen_k, j0, w0, w1, usable, thr, hw, A, bp,
             if usable[k, i]:
                 n_use += 1
             good = usable[k, i] and pk > thr
-            if good:
-                n_good += 1
+            if not good:
+                continue  # ok[i] stays False: the row's centre is never used
+            n_good += 1
             mj = Bo[jm]
             sb = 0.0
             no = 0
@@ -876,7 +888,13 @@ def _nb_pieces(v, Bo, lo, hi, cen_k, j0, w0, w1, usable, thr, hw, A, bp,
                 W = 0.0
                 S1 = 0.0
                 S2 = 0.0
-                for b in range(nb):
+                # samples with weight o = 0 (|Bo - m| >= hw4) add exact zeros: only the
+                # window, widened by two samples for the grid's rounding (Bo steps by 0.5)
+                b0, b1 = 0, nb
+                if math.isfinite(m):
+                    b0 = max(int(math.floor((m - hw4 - Bo[0]) * 2.0)) - 2, 0)
+                    b1 = min(int(math.floor((m + hw4 - Bo[0]) * 2.0)) + 3, nb)
+                for b in range(b0, b1):
                     o = hw4 - abs(Bo[b] - m)
                     if o < 0.0:
                         o = 0.0
@@ -895,7 +913,7 @@ def _nb_pieces(v, Bo, lo, hi, cen_k, j0, w0, w1, usable, thr, hw, A, bp,
             cen[i] = m
             Wr[i] = W
             var[i] = S2 / Wd - m * m
-            ok[i] = good and W > 0.25 * thr
+            ok[i] = W > 0.25 * thr
         if n_good < max(4.0, 0.5 * n_use):
             continue
         n_ok = 0
@@ -1656,7 +1674,13 @@ def _nb_first_meeting(p, q, d):
                 if j >= i:
                     break
                 continue
-            if math.hypot(p[i, 0] - q[j, 0], p[i, 1] - q[j, 1]) < d:
+            dx = p[i, 0] - q[j, 0]
+            dy = p[i, 1] - q[j, 1]
+            # hypot >= max(|dx|, |dy|): pairs that far apart are skipped (same answer, ~3x
+            # fewer hypot calls on traces that do not meet)
+            if dx >= d or -dx >= d or dy >= d or -dy >= d:
+                continue
+            if math.hypot(dx, dy) < d:
                 bi, bj, best = i, j, max(i, j)
     return bi, bj
 
@@ -1836,6 +1860,21 @@ def _device_ex(cal) -> np.ndarray:
     return ex.copy()
 
 
+def _norm2(d: np.ndarray) -> float:
+    """``float(np.linalg.norm(d))`` of a 1-D float64 array, bit for bit (numpy's own fast
+    path: the square root of ``d.dot(d)``), without its Python-level dispatch."""
+    return math.sqrt(float(d.dot(d)))
+
+
+def _median(x: list) -> float:
+    """``statistics.median`` of a non-empty list of floats (same value: the middle one, or the
+    mean of the middle two as ``(a + b) / 2``)."""
+    s = sorted(x)
+    n = len(s)
+    i = n // 2
+    return s[i] if n % 2 else (s[i - 1] + s[i]) / 2
+
+
 @functools.lru_cache(maxsize=4)
 def _unit_steps(n: int) -> np.ndarray:
     """``arange(n)``, read-only: ``_unit_steps(n) * (L / (n - 1))`` is ``np.linspace(0, L,
@@ -1855,18 +1894,21 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
     tol = pr.tol
     win = _windows(app, cal, hp)
     # ROI: all windows and the central film
-    pts = [V[0], V[1]]
-    for k in range(4):
-        v = V[(_POST_V if phase == "post" else _PRE_V)[k]]
-        _, a_hi = win(k, v)
-        pts.append(v + tang[k] * (a_hi + tol))
-    P = np.array(pts)
+    # (on Python floats: the same float64 arithmetic as on the arrays, without their
+    # per-call overhead)
+    Vl, Tl = V.tolist(), tang.tolist()
+    xs, ys = [Vl[0][0], Vl[1][0]], [Vl[0][1], Vl[1][1]]
+    for k, j in enumerate(_POST_V if phase == "post" else _PRE_V):
+        _, a_hi = win(k, Vl[j])
+        s = a_hi + tol
+        xs.append(Vl[j][0] + Tl[k][0] * s)
+        ys.append(Vl[j][1] + Tl[k][1] * s)
     # generous margin: the films may have turned since the prediction
     m = tol + 2.0 + 0.35 * max(25.0, 15.0 * app.width_px)
-    x0 = int(max(math.floor(P[:, 0].min() - m), 0))
-    y0 = int(max(math.floor(P[:, 1].min() - m), 0))
-    x1 = int(min(math.ceil(P[:, 0].max() + m) + 1, w))
-    y1 = int(min(math.ceil(P[:, 1].max() + m) + 1, h))
+    x0 = int(max(math.floor(min(xs) - m), 0))
+    y0 = int(max(math.floor(min(ys) - m), 0))
+    x1 = int(min(math.ceil(max(xs) + m) + 1, w))
+    y1 = int(min(math.ceil(max(ys) + m) + 1, h))
     if x1 - x0 < 4 or y1 - y0 < 4:
         return Detection(phase="none", flags=("out_of_frame",))
     r, _, _ = ridge_image(frame, app, (x0, y0, x1, y1))
@@ -1900,10 +1942,11 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
                 a_lo, a_hi = a_lo + a_v, a_hi + a_v
             specs.append((o, t, pred, a_lo, a_hi, (other, app.a_min), not wide))
         central_pred = None
-        Lp = float(np.linalg.norm(V[1] - V[0]))
+        dV = V[1] - V[0]
+        Lp = _norm2(dV)
         if not wide and Lp > 2 * app.a_min + 4.0:
             # central film from the predicted vertices, fitted in the same pass
-            specs.append((V[0].copy(), (V[1] - V[0]) / Lp, (0.0, 0.0, 0.0), app.a_min,
+            specs.append((V[0].copy(), dV / Lp, (0.0, 0.0, 0.0), app.a_min,
                           Lp - app.a_min, None, False, max(1.0, (Lp - 2 * app.a_min) / 60.0)))
             fits = _fit_pieces(r, x0, y0, specs, band, app, groups=(0, 0, 0, 0, 1))
             fits, central_pred = fits[:4], fits[4]
@@ -1937,10 +1980,11 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         phase, V = new_phase, Vn
         vidx = _POST_V if phase == "post" else _PRE_V
         # central film between the vertices (new film after the T1, old film before)
-        Lc = float(np.linalg.norm(V[1] - V[0]))
+        dV = V[1] - V[0]
+        Lc = _norm2(dV)
         central = central_pred if phase == phase_before else None
         if central is None and Lc > 2 * app.a_min + 4.0:
-            tc = (V[1] - V[0]) / Lc
+            tc = dV / Lc
             central = _fit_pieces(
                 r, x0, y0, [(V[0].copy(), tc, (0.0, 0.0, 0.0), app.a_min, Lc - app.a_min,
                              None, False)],
@@ -1977,9 +2021,9 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         flags.append("no_films")
     widths = [f.width_px for f in fits if f is not None and math.isfinite(f.width_px)]
     amps = [f.amplitude for f in fits if f is not None]
-    if widths and statistics.median(widths) > 1.8 * app.width_px + 1.0:
+    if widths and _median(widths) > 1.8 * app.width_px + 1.0:
         flags.append("blur")
-    if amps and statistics.median(amps) < 0.35 * app.amplitude:
+    if amps and _median(amps) < 0.35 * app.amplitude:
         flags.append("low_contrast")
     d = (V[1] - V[0]).tolist()
     Lc = math.hypot(d[0], d[1])
