@@ -1860,6 +1860,26 @@ def _device_ex(cal) -> np.ndarray:
     return ex.copy()
 
 
+@_njit
+def _nb_centreline(p, step, v0x, v0y, v1x, v1y, cl, seg):
+    """:meth:`BranchFit.points` of the fit packed in ``p`` at ``a = i * step``, ends replaced
+    by the vertices, into ``cl``; segment lengths into ``seg`` (the numpy expressions'
+    arithmetic, term by term: same values)."""
+    ox, oy, tx, ty = p[0], p[1], p[2], p[3]
+    c0, c1, c2, c3 = p[4], p[5], p[6], p[7]
+    nx, ny = -ty, tx
+    n = cl.shape[0]
+    for i in range(n):
+        a = i * step
+        b = c0 + a * (c1 + a * (c2 + a * c3))
+        cl[i, 0] = ox + a * tx + b * nx
+        cl[i, 1] = oy + a * ty + b * ny
+    cl[0, 0], cl[0, 1] = v0x, v0y
+    cl[n - 1, 0], cl[n - 1, 1] = v1x, v1y
+    for i in range(n - 1):
+        seg[i] = math.hypot(cl[i + 1, 0] - cl[i, 0], cl[i + 1, 1] - cl[i, 1])
+
+
 def _norm2(d: np.ndarray) -> float:
     """``float(np.linalg.norm(d))`` of a 1-D float64 array, bit for bit (numpy's own fast
     path: the square root of ``d.dot(d)``), without its Python-level dispatch."""
@@ -1915,7 +1935,8 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
 
     fits = [None] * 4
     central = None
-    cov = np.full((2, 2, 2), np.nan)
+    cov = np.empty((2, 2, 2))
+    cov.fill(np.nan)
     schedule = ["narrow"] if pr.stable else ["wide", "narrow"]
     V_pred = V.copy()
     it = -1
@@ -2027,7 +2048,12 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         flags.append("low_contrast")
     d = (V[1] - V[0]).tolist()
     Lc = math.hypot(d[0], d[1])
-    if central is not None:
+    if central is not None and USE_COMPILED:
+        cl = np.empty((33, 2))
+        seg = np.empty(32)
+        _nb_centreline(central.packed, Lc / 32.0, vx0, vy0, vx1, vy1, cl, seg)
+        arc = float(seg.sum())
+    elif central is not None:
         cl = central.points(_unit_steps(33) * (Lc / 32.0))
         cl[0], cl[-1] = V[0], V[1]
         dc = np.diff(cl, axis=0)

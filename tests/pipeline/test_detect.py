@@ -397,3 +397,51 @@ def test_branch_fit_shortcuts_are_bit_identical():
             cut += want < base
     assert cut >= 4  # the pin cut is exercised, not only the default length
     assert de._windows(app, c, False)(0, d.vertices[0]) == (app.a_min, base)
+
+
+def test_throughput_shortcuts_are_bit_identical():
+    """Third throughput pass: each shortcut gives exactly the plain expression's value."""
+    import statistics
+
+    rng = np.random.default_rng(5)
+    # histograms (cv2.calcHist for 8-bit) == bincount
+    for a in (rng.integers(0, 256, (37, 53)).astype(np.uint8), np.zeros((5, 5), np.uint8),
+              np.full((3, 4), 255, np.uint8), rng.integers(0, 3000, (20, 20)).astype(np.uint16)):
+        h = de._histogram(a)
+        b = np.bincount(a.ravel())
+        np.testing.assert_array_equal(h[:len(b)], b)
+        assert not h[len(b):].any() and h.dtype == np.int64
+    # norm and median
+    for _ in range(200):
+        d = rng.normal(size=2) * 10 ** rng.uniform(-3, 3)
+        assert de._norm2(d) == float(np.linalg.norm(d))
+        x = rng.normal(size=int(rng.integers(1, 7))).tolist()
+        assert de._median(x) == statistics.median(x)
+    # cached circle / pin-refinement constants
+    th, cs, sn, dirs = de._circle(360)
+    th0 = np.linspace(0, 2 * np.pi, 360, endpoint=False)
+    np.testing.assert_array_equal(th, th0)
+    np.testing.assert_array_equal(dirs, np.c_[np.cos(th0), np.sin(th0)])
+    assert not dirs.flags.writeable
+    d90, disc, ring = cal._pin_sampling()
+    t90 = np.linspace(0, 2 * np.pi, 90, endpoint=False)
+    np.testing.assert_array_equal(d90, np.c_[np.cos(t90), np.sin(t90)])
+    assert len(disc) > 20 and np.all(np.hypot(disc[:, 0], disc[:, 1]) <= 0.5)
+    np.testing.assert_array_equal(ring, np.linspace(0, 2 * np.pi, 72, endpoint=False))
+    # fits built without the dataclass __init__; compiled centreline == numpy points
+    truth, fr, c, app = _setup(sy.demo_shapes(bow=0.1), [0.05, 0.06], width_px=480,
+                               noise=0.01)
+    d = de.detect_frame(fr[1], c, app, de.detect_frame(fr[0], c, app))
+    f = d.branches[4]
+    assert f is not None and d.phase == "post"
+    g = de.BranchFit(origin=f.origin, t=f.t, coef=f.coef, cov=f.cov, a_lo=f.a_lo,
+                     a_hi=f.a_hi, n_bins=f.n_bins, width_px=f.width_px,
+                     amplitude=f.amplitude, rms_px=f.rms_px)
+    assert repr(g) == repr(f)
+    V = d.vertices
+    Lc = math.hypot(*(V[1] - V[0]).tolist())
+    cl = f.points(de._unit_steps(33) * (Lc / 32.0))
+    cl[0], cl[-1] = V[0], V[1]
+    np.testing.assert_array_equal(d.centreline, cl)
+    dc = np.diff(cl, axis=0)
+    assert d.l1_arc_px == float(np.hypot(dc[:, 0], dc[:, 1]).sum())

@@ -213,3 +213,66 @@ def test_decoding_thread_stops_when_extraction_fails(tmp_path):
     # (the traceback, kept alive here, holds the extraction's frame and its frame iterator)
     assert exc.value is not None
     assert not any(t.name == "foamt1-decode" and t.is_alive() for t in threading.enumerate())
+
+
+def test_no_thread_left_when_a_video_has_no_pins(tmp_path):
+    """The last frame is read in a thread while the first frame's pins are measured: a video
+    without pins fails with the usual message and leaves neither that thread nor the decoding
+    thread running."""
+    import threading
+
+    import cv2
+
+    p = tmp_path / "flat.avi"
+    vw = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*"MJPG"), 50.0, (160, 120), True)
+    for _ in range(40):
+        vw.write(np.full((120, 160, 3), 128, np.uint8))
+    vw.release()
+    with pytest.raises(InputError, match="--scale"):
+        extract(p)
+    names = {"foamt1-decode", "foamt1-last-frame"}
+    assert not any(t.name in names and t.is_alive() for t in threading.enumerate())
+
+
+#: the tables of the bundled SYNTHETIC videos as extracted before the third throughput pass
+#: (commit 537caca; identical bit for bit after it): sums over the rows, NaN rows skipped.
+#: Keyed by the first 16 hex digits of the video's sha256 (a re-rendered video is skipped).
+_BUNDLED_TABLES = {
+    "sds": ("020672f2e5ac44a6", dict(n=337, n_ok=312, t1_frame=25,
+                                     t1_time_s=0.024047650695601285, l1=64819.0740859074,
+                                     l1_f=12063571.823288476, xy=261455.86169513044,
+                                     arc=64819.07722579061, err=7.640056104205603,
+                                     old=476.72901322154996)),
+    "blg": ("b27f82922e5a652a", dict(n=1454, n_ok=1394, t1_frame=60,
+                                     t1_time_s=0.11811990694186977, l1=283805.8138871715,
+                                     l1_f=226606118.6650703, xy=1165842.9810057734,
+                                     arc=283805.89915621164, err=39.009534034126524,
+                                     old=1147.2470154481778)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(_BUNDLED_TABLES))
+def test_speed_work_leaves_the_bundled_tables_unchanged(name):
+    """The downstream fits are sensitive to 0.01 px time-correlated changes of l1: the
+    throughput work must not move any value (checked to 1e-6 px per row on average)."""
+    import hashlib
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "data" / name / f"{name}_synthetic.avi"
+    sha, want = _BUNDLED_TABLES[name]
+    if not path.exists() or hashlib.sha256(path.read_bytes()).hexdigest()[:16] != sha:
+        pytest.skip(f"bundled {name} video absent or re-rendered since the reference")
+    res = extract(path, keep_detections=False)
+    t = res.table
+    f = t["frame"].to_numpy()
+    n = len(t)
+    assert (n, int(t["ok"].sum()), res.t1.frame) == (want["n"], want["n_ok"],
+                                                     want["t1_frame"])
+    assert res.meta["t1_time_s"] == pytest.approx(want["t1_time_s"], abs=1e-12)
+    got = dict(l1=np.nansum(t["l1_px"]), l1_f=np.nansum(t["l1_px"] * f),
+               xy=np.nansum(t[["xl_px", "yl_px", "xr_px", "yr_px"]].to_numpy()),
+               arc=np.nansum(t["l1_arc_px"]), err=np.nansum(t["l1_err_px"]),
+               old=np.nansum(t["l_old_px"]))
+    for k, v in got.items():
+        scale = float(f.max()) if k == "l1_f" else 1.0
+        assert abs(float(v) - want[k]) < 1e-6 * n * scale, (k, float(v), want[k])

@@ -138,3 +138,40 @@ def test_iter_frames_reraises_after_the_frames_read():
         for i, _ in fr.iter_frames(prefetch=8):
             got.append(i)
     assert got == [0, 1, 2, 3, 4, 5]
+
+
+def test_decode_threads_leave_a_core_for_the_detector(monkeypatch):
+    import os
+
+    from pipeline import frames as fm
+
+    for cores, want in ((1, 1), (2, 1), (8, 7)):
+        monkeypatch.setattr(os, "sched_getaffinity", lambda _pid, n=cores: set(range(n)),
+                            raising=False)
+        assert fm.decode_threads() == want
+
+
+def test_video_decoded_with_fewer_threads_gives_the_same_frames(tmp_path, monkeypatch):
+    """mp4v (inter-frame coded, multi-threaded by FFmpeg by default): the capture is opened
+    with ``decode_threads()`` threads and every frame equals plain ``cv2.VideoCapture``'s."""
+    from pipeline import frames as fm
+
+    p = tmp_path / "v.mp4"
+    _write_video(p, n=30, w=96, h=64, codec="mp4v")
+    monkeypatch.setattr(fm, "decode_threads", lambda: 1)
+    cap = cv2.VideoCapture(str(p))
+    plain = []
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        plain.append(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
+    cap.release()
+    assert len(plain) == 30
+    with open_frames(p) as v:
+        assert v._cap.get(cv2.CAP_PROP_N_THREADS) == 1
+        got = [f for _, f in v.iter_frames()]
+        assert len(got) == 30
+        for a, b in zip(got, plain, strict=True):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(v[29], plain[29])  # seek
