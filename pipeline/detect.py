@@ -1110,7 +1110,7 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0, groups=N
     das = [float(sp[7]) if len(sp) > 7 else float(da) for sp in specs]
     n_k = [int(math.floor((sp[4] - sp[3]) / d) + 1) for sp, d in zip(specs, das, strict=True)]
     n_a = max(n_k)
-    Bo = np.arange(-band, band + 1e-9, 0.5)
+    Bo = _offsets(float(band))
     nb = len(Bo)
     if USE_COMPILED:
         return _fit_pieces_compiled(ridge, x0, y0, specs, live, grp, das, n_k, Bo, band, app,
@@ -1315,6 +1315,15 @@ def _fit_pieces_compiled(ridge, x0, y0, specs, live, grp, das, n_k, Bo, band, ap
                 packed = np.concatenate([par[:, :4], coef, cov.reshape(K, NC * NC)], axis=1)
             f.__dict__["packed"] = packed[k]
     return out
+
+
+@functools.lru_cache(maxsize=64)
+def _offsets(band: float) -> np.ndarray:
+    """Sample offsets across a film piece, ``arange(-band, band, 0.5)`` (read-only, cached:
+    the narrow band is the same every frame)."""
+    Bo = np.arange(-band, band + 1e-9, 0.5)
+    Bo.setflags(write=False)
+    return Bo
 
 
 @functools.lru_cache(maxsize=64)
@@ -1947,8 +1956,9 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         band = tol if wide else 0.5 * app.width_px + 5.0
         specs = []
         for k in range(4):
-            v = V[vidx[k]].copy()
-            other = V[1 - vidx[k]].copy()
+            # (views: V is not written while the pieces are fitted; a fit copies its origin)
+            v = V[vidx[k]]
+            other = V[1 - vidx[k]]
             a_lo, a_hi = win(k, v)
             f = fits[k]
             a_v = f.local(v)[0] if f is not None and not wide else 0.0
@@ -1956,7 +1966,7 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
                 # (a previous fit in a frame turned > 17 degrees from the film is not
                 # followed: its window would cut the film obliquely; start from the tangent)
                 pred = (0.0, 0.0, curv[k])
-                o, t = v, tang[k].copy()
+                o, t = v, tang[k]
             else:
                 o, t = f.origin, f.t
                 pred = tuple(f.coef)
@@ -1967,7 +1977,7 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         Lp = _norm2(dV)
         if not wide and Lp > 2 * app.a_min + 4.0:
             # central film from the predicted vertices, fitted in the same pass
-            specs.append((V[0].copy(), dV / Lp, (0.0, 0.0, 0.0), app.a_min,
+            specs.append((V[0], dV / Lp, (0.0, 0.0, 0.0), app.a_min,
                           Lp - app.a_min, None, False, max(1.0, (Lp - 2 * app.a_min) / 60.0)))
             fits = _fit_pieces(r, x0, y0, specs, band, app, groups=(0, 0, 0, 0, 1))
             fits, central_pred = fits[:4], fits[4]
