@@ -205,12 +205,25 @@ def compare(other: Path, videos: Path, reps: int = 7) -> int:
     """Throughput of this checkout against ``other`` (e.g. a ``git worktree`` of an earlier
     commit) in ONE run: per 640x480 video in ``videos`` (rendered as by the main benchmark if
     missing), ``reps`` rounds of plain decoding, extraction with this code, extraction with the
-    other code, in turn (order swapped every round); medians, wall and CPU; load average."""
+    other code, in turn (order swapped every round); medians, wall and CPU; load average.
+    Besides the benchmark's 640 px cases and the bundled videos, any other 640 px wide
+    ``*_synthetic.avi/.mp4`` in ``videos`` is timed too (e.g. a longer record)."""
     videos.mkdir(parents=True, exist_ok=True)
     paths = [render(videos, name, c) for name, c in cases(False) if c["width_px"] == 640]
     if "--only" not in sys.argv:
-        paths += sorted(p for p in (ROOT / "data").glob("*/*_synthetic.*")
-                        if p.suffix in (".avi", ".mp4"))
+        import cv2
+
+        bundled = sorted(p for p in (ROOT / "data").glob("*/*_synthetic.*")
+                         if p.suffix in (".avi", ".mp4"))
+        # other 640 px wide videos put in DIR (e.g. longer records)
+        names = {p.name for p in paths + bundled}
+        for p in sorted(videos.glob("*_synthetic.*")):
+            if p.suffix in (".avi", ".mp4") and p.name not in names:
+                cap = cv2.VideoCapture(str(p))
+                if cap.get(cv2.CAP_PROP_FRAME_WIDTH) == 640:
+                    paths.append(p)
+                cap.release()
+        paths += bundled
     new, old = Worker(ROOT), Worker(other)
     print(f"after = {ROOT}, before = {Path(other).resolve()}; medians of {reps} alternated "
           "rounds; all videos SYNTHETIC")

@@ -334,15 +334,21 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
         lo_, hi_ = np.percentile(img, [0.1, 99.9])
     floor = max(0.005 * float(hi_ - lo_), 0.25)  # compressed flat backgrounds have MAD ~ 0
     best = None
+    pins = (calibration is not None and calibration.has_pins
+            and math.isfinite(calibration.pin_radius_px))
     for dark in (True, False):
         r = _hat(img, dark, 15, 0.0, native=True)
         med, mad = _median_mad(r)
-        r = r.astype(np.float32, copy=False)
+        if not pins:  # (the percentile of a float32 image is computed in float32)
+            r = r.astype(np.float32, copy=False)
         noise = max(1.4826 * mad, floor)
+        # around the pins the bilinear samples of the integer image are the float32 image's
+        # (both exact in float64): only the chosen polarity is converted
         score = _polarity_score(r, calibration, med, noise)
         if best is None or score > best[0]:
             best = (score, dark, r, med, noise)
     _, dark, r, med, noise = best
+    r = r.astype(np.float32, copy=False)
     thr = med + 4.0 * noise
     # width and amplitude from traces of the films off the pins (or the strongest ridges)
     width, amp = _measure_width(r, calibration, thr)
@@ -479,15 +485,24 @@ def _measure_width(r, cal, thr):
             if not ok.any():
                 continue
             step = float(offs[1] - offs[0])
-            widths.append(float(np.median(prof.sum(axis=1)[ok] * step / pk[ok])))
-            amps.append(float(np.median(pk[ok])) + thr * 0.5)
+            widths.append(_median_of(prof.sum(axis=1)[ok] * step / pk[ok]))
+            amps.append(_median_of(pk[ok]) + thr * 0.5)
         if not widths:
             return math.nan, math.nan
-        width = float(np.median(widths))
+        width = _median_of(np.array(widths))
         if 2.5 * width <= half:
             break
         half = 2.5 * width
-    return width, float(np.median(amps))
+    return width, _median_of(np.array(amps))
+
+
+def _median_of(a: np.ndarray) -> float:
+    """``float(np.median(a))`` of a short non-empty float64 array, same value (the middle
+    element or ``(a + b) / 2`` of the middle two), several times cheaper."""
+    x = a.tolist()
+    if not all(map(math.isfinite, x)):
+        return float(np.median(a))
+    return _median(x)
 
 
 # --------------------------------------------------------------------------- tracing

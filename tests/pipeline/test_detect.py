@@ -417,6 +417,9 @@ def test_throughput_shortcuts_are_bit_identical():
         assert de._norm2(d) == float(np.linalg.norm(d))
         x = rng.normal(size=int(rng.integers(1, 7))).tolist()
         assert de._median(x) == statistics.median(x)
+        a = rng.normal(size=int(rng.integers(1, 40)))
+        assert de._median_of(a) == float(np.median(a))
+    assert math.isnan(de._median_of(np.array([1.0, np.nan, 2.0])))
     # cached circle / pin-refinement constants
     th, cs, sn, dirs = de._circle(360)
     th0 = np.linspace(0, 2 * np.pi, 360, endpoint=False)
@@ -431,6 +434,12 @@ def test_throughput_shortcuts_are_bit_identical():
     # fits built without the dataclass __init__; compiled centreline == numpy points
     truth, fr, c, app = _setup(sy.demo_shapes(bow=0.1), [0.05, 0.06], width_px=480,
                                noise=0.01)
+    # the polarity score around the pins: integer hat image == its float32 copy
+    for dark in (True, False):
+        h8 = de._hat(fr[1], dark, 15, 0.0, native=True)
+        assert h8.dtype == np.uint8
+        assert (de._polarity_score(h8, c, 3.0, 1.5)
+                == de._polarity_score(h8.astype(np.float32), c, 3.0, 1.5))
     d = de.detect_frame(fr[1], c, app, de.detect_frame(fr[0], c, app))
     f = d.branches[4]
     assert f is not None and d.phase == "post"
