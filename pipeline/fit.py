@@ -203,7 +203,13 @@ class FitResult:
         if frame is None or name not in frame.index:
             return {"value": None, "stderr": None}
         v, s = frame.loc[name, "value"], frame.loc[name, "stderr"]
-        return {"value": _num(v), "stderr": _num(s)}
+        out = {"value": _num(v), "stderr": _num(s)}
+        # with a closure test (pipeline.closure.with_systematics): the error beyond the
+        # statistical one, and the two combined
+        for c in ("sys_err", "total_err"):
+            if c in frame.columns:
+                out[c] = _num(frame.loc[name, c])
+        return out
 
     def to_params_json(self) -> dict:
         """The ``params.json`` content (plain JSON types; SI units; None where undefined)."""
@@ -250,14 +256,19 @@ class FitResult:
                  f"    ndata={self.ndata} nvarys={self.nvarys} nfev={self.nfev} "
                  f"chisqr={self.chisqr:.6g} redchi={self.redchi:.6g} aic={self.aic:.6g} "
                  f"bic={self.bic:.6g}", "[[Parameters]]"]
+        def sys(row) -> str:
+            if "sys_err" not in row.index or not np.isfinite(row["sys_err"]):
+                return ""
+            return f" (stat) +/- {_fmt(row['sys_err'])} (closure) = +/- {_fmt(row['total_err'])}"
+
         for name, row in self.values.iterrows():
-            lines.append(f"    {name:16s} = {_fmt(row['value'])} +/- {_fmt(row['stderr'])} "
-                         f"({'fitted' if row['vary'] else 'derived/fixed'}; "
+            lines.append(f"    {name:16s} = {_fmt(row['value'])} +/- {_fmt(row['stderr'])}"
+                         f"{sys(row)} ({'fitted' if row['vary'] else 'derived/fixed'}; "
                          f"{row['determination']})")
         lines.append("[[Derived, SI]]")
         for name, row in self.derived.iterrows():
-            lines.append(f"    {name:18s} = {_fmt(row['value'])} +/- {_fmt(row['stderr'])} "
-                         f"{row['unit']}")
+            lines.append(f"    {name:18s} = {_fmt(row['value'])} +/- {_fmt(row['stderr'])}"
+                         f"{sys(row)} {row['unit']}")
         if self.correl is not None and len(self.correl):
             lines.append("[[Correlations]]")
             names = list(self.correl.index)

@@ -262,7 +262,9 @@ class LoadedInput(NamedTuple):
     table : DataFrame
         Validated l1(t) table (``t_s``, ``l1_m`` or ``l1_norm``, optional ``l1_err_m``).
     meta : dict
-        Sidecar / calibration (``px_per_m``, ``d1_m``, ``d2_m``, ``w``, ``fps``, ``t1_frame``).
+        Sidecar / calibration (``px_per_m``, ``d1_m``, ``d2_m``, ``w``, ``fps``, ``t1_frame``);
+        for video input also ``stage1``, stage one's whole sidecar (``calibration``,
+        ``appearance``, ``options``, ...).
     overlay : Path or None
         Extraction overlay PNG (video input only).
     notes : tuple of str
@@ -340,7 +342,10 @@ def load_input(path: str | os.PathLike, *, workdir: str | os.PathLike,
             warnings.simplefilter("ignore", QualityWarning)
             inp = read_l1_csv(csv, px_per_m=px_per_m)
         notes = tuple(inp.notes) + ((f"stage one: {res.message}",) if res.message else ())
-        return LoadedInput(inp.table, inp.meta, overlay, notes, csv)
+        # the full stage-one sidecar (calibration, appearance, options) for what follows the
+        # fit, e.g. the closure test of pipeline.closure
+        meta = {**inp.meta, "stage1": dict(getattr(res, "meta", None) or {})}
+        return LoadedInput(inp.table, meta, overlay, notes, csv)
     if not p.exists():
         raise InputError("input not found", str(p), "check the path")
     raise InputError(f"unknown input type {p.suffix!r}", str(p),

@@ -169,6 +169,45 @@ def _comparison_md(results: Sequence) -> str:
     return "\n".join(lines)
 
 
+def _errors_md(result) -> list[str]:
+    """What the error columns mean, and the closure test's record when there is one."""
+    sysd = (result.inputs or {}).get("systematics")
+    lines = ["`stderr` is statistical: lmfit's standard error from the scatter of the data "
+             "about the model, assuming independent errors of equal size."]
+    if not sysd:
+        lines[0] += (" It does not include stage one's systematic or time-correlated errors; "
+                     "for a video, `foamt1 run --closure N` measures them on synthetic "
+                     "replicas of the run.")
+        return [lines[0], ""]
+    if not sysd.get("success"):
+        return [lines[0], "", f"Closure test: **not available** — {sysd.get('message', '')}.",
+                ""]
+    st = sysd.get("settings", {})
+    lines += ["",
+              f"`sys_err` comes from a closure test: {sysd.get('message', '')}. Each replica "
+              "is a SYNTHETIC video of this run (the fitted films, the run's camera "
+              "homography, frame rate, frame count and codec, background and look measured "
+              "on the run), analysed by the same stage one and fit; `sys_err` = "
+              "sqrt(mean offset² + max(scatter² − stderr², 0)) over the replicas, "
+              "`total_err` = hypot(stderr, sys_err). It does not cover a look the renderer "
+              "cannot draw, nor model error.", ""]
+    bias, spread = sysd.get("bias", {}), st.get("spread", {})
+    rows = ["| quantity | fitted | replicas' mean offset | replicas' scatter |",
+            "|---|---|---|---|"]
+
+    def rel(x: float, ref: float) -> str:
+        if x is None or not math.isfinite(x):
+            return "n/a"
+        return f"{x:+.3g} ({100 * x / ref:+.2f} %)" if ref else f"{x:+.3g}"
+
+    for k in ("lambda", "mu", "E", "mu_hat", "E_hat", "T_lambda_s"):
+        if k in bias:
+            tv = float(sysd.get("truth", {}).get(k, math.nan))
+            rows.append(f"| {k} | {tv:.5g} | {rel(bias[k], tv)} | "
+                        f"{rel(spread.get(k, math.nan), tv)} |")
+    return lines + rows + [""]
+
+
 def build_markdown(result, *, title: str, figures: dict, comparisons: Sequence = (),
                    overlay: str | None = None) -> str:
     """The report as Markdown (figures referenced by file name)."""
@@ -182,11 +221,14 @@ def build_markdown(result, *, title: str, figures: dict, comparisons: Sequence =
               f"Message: {result.message}", ""]
     parts += ["## Reading", ""] + [f"- {n}" for n in result.notes] + [""]
     if result.success:
-        parts += ["## Parameters", "", _table_md(result.values, ["value", "stderr",
+        closure = "sys_err" in result.values.columns
+        extra = ["sys_err", "total_err"] if closure else []
+        parts += ["## Parameters", "", _table_md(result.values, ["value", "stderr", *extra,
                                                                   "rel_stderr", "vary",
                                                                   "determination"]), ""]
-        parts += ["## Derived (SI)", "", _table_md(result.derived, ["value", "stderr", "unit"]),
-                  ""]
+        parts += ["## Derived (SI)", "", _table_md(result.derived, ["value", "stderr", *extra,
+                                                                     "unit"]), ""]
+        parts += _errors_md(result)
         parts += [f"Fit statistics: ndata = {result.ndata}, nvarys = {result.nvarys}, "
                   f"chi² = {result.chisqr:.5g}, reduced chi² = {result.redchi:.5g}, "
                   f"AIC = {result.aic:.5g}, BIC = {result.bic:.5g}, nfev = {result.nfev}.", ""]

@@ -289,6 +289,55 @@ def _vignette(width: int, height: int, amount: float) -> np.ndarray:
     return (1.0 - amount * r2).astype(np.float32)
 
 
+# The distance field is most of a frame's rendering time (one small numpy call per segment
+# piece): compiled with numba it does exactly the same arithmetic (float64, the minimum kept in
+# float32) per sub-sample; the numpy code stays as the reference (tests compare the two).
+try:
+    import numba as _numba
+except ImportError:  # pragma: no cover - numba is a dependency; the reference runs without it
+    _numba = None
+
+#: use the compiled distance kernel when numba is importable (tests switch it off to compare)
+USE_COMPILED = _numba is not None
+
+
+def _njit(fn):
+    if _numba is None:
+        return fn
+    return _numba.njit(cache=True, nogil=True)(fn)
+
+
+@_njit
+def _nb_min_dist(P, ends, reach, x0, y0, x1, y1, ss, D):  # pragma: no cover - compiled
+    start = 0
+    for j in range(ends.shape[0]):
+        stop = ends[j]
+        for i in range(start, stop - 1):
+            ax, ay, bx, by = P[i, 0], P[i, 1], P[i + 1, 0], P[i + 1, 1]
+            gx0 = max(int(np.floor(min(ax, bx) - reach)), x0)
+            gx1 = min(int(np.ceil(max(ax, bx) + reach)) + 1, x1)
+            gy0 = max(int(np.floor(min(ay, by) - reach)), y0)
+            gy1 = min(int(np.ceil(max(ay, by) + reach)) + 1, y1)
+            dx, dy = bx - ax, by - ay
+            dd = dx * dx + dy * dy
+            for py in range(gy0, gy1):
+                for sy in range(ss):
+                    Y = py + ((sy + 0.5) / ss - 0.5) - ay
+                    row = (py - y0) * ss + sy
+                    for px in range(gx0, gx1):
+                        for sx in range(ss):
+                            X = px + ((sx + 0.5) / ss - 0.5) - ax
+                            u = 0.0
+                            if dd > 0:
+                                u = min(max((X * dx + Y * dy) / dd, 0.0), 1.0)
+                            ex, ey = X - u * dx, Y - u * dy
+                            d = np.float32(np.sqrt(ex * ex + ey * ey))
+                            col = (px - x0) * ss + sx
+                            if d < D[row, col]:
+                                D[row, col] = d
+        start = stop
+
+
 def _min_dist_ss(scene: _Scene, polylines_px: list[np.ndarray], reach: float):
     """Distance (px) from each sub-pixel sample to the nearest polyline, within ``reach``.
 
@@ -306,6 +355,11 @@ def _min_dist_ss(scene: _Scene, polylines_px: list[np.ndarray], reach: float):
     if x1 <= x0 or y1 <= y0:
         return None, (0, 0)
     D = np.full(((y1 - y0) * ss, (x1 - x0) * ss), np.inf, np.float32)
+    if USE_COMPILED:
+        P = np.ascontiguousarray(allp, dtype=np.float64)
+        ends = np.cumsum([len(p) for p in polylines_px]).astype(np.int64)
+        _nb_min_dist(P, ends, float(reach), x0, y0, x1, y1, ss, D)
+        return D, (y0, x0)
     sub = (np.arange(ss) + 0.5) / ss - 0.5  # sub-sample offsets within a pixel
     for p in polylines_px:
         for a, b in zip(p[:-1], p[1:], strict=True):
@@ -349,10 +403,31 @@ def _coverage(scene: _Scene, polylines_px: list[np.ndarray], width_px: float) ->
     D, (y0, x0) = _min_dist_ss(scene, polylines_px, half + 1.0)
     if D is None:
         return out
-    cov = np.clip((half - D) * ss + 0.5, 0.0, 1.0)
     h, w = D.shape[0] // ss, D.shape[1] // ss
+    if USE_COMPILED:
+        _nb_box_coverage(D, np.float32(half), ss, out[y0:y0 + h, x0:x0 + w])
+        return out
+    cov = np.clip((half - D) * ss + 0.5, 0.0, 1.0)
     out[y0:y0 + h, x0:x0 + w] = cov.reshape(h, ss, w, ss).mean(axis=(1, 3))
     return out
+
+
+@_njit
+def _nb_box_coverage(D, half, ss, out):  # pragma: no cover - compiled
+    # the same float32 ramp as the reference; only the order of the ss x ss sum differs
+    h, w = out.shape
+    ssf = np.float32(ss)
+    inv = np.float32(1.0) / np.float32(ss * ss)
+    for i in range(h):
+        for j in range(w):
+            acc = np.float32(0.0)
+            for a in range(ss):
+                for b in range(ss):
+                    d = D[i * ss + a, j * ss + b]
+                    if d < half + 1.0:
+                        c = (half - d) * ssf + np.float32(0.5)
+                        acc += min(max(c, np.float32(0.0)), np.float32(1.0))
+            out[i, j] = acc * inv
 
 
 def _disc_coverage(scene: _Scene, centres_px: np.ndarray, r_px: float) -> np.ndarray:
@@ -438,7 +513,7 @@ def _frame_plan(shapes, times_s, fps, pre_t1_s):
 def _iter_render(shapes, times_s, *, pins, look, width_px, height_px, fps, px_per_d1, d1_m,
                  rotation_deg, perspective, perspective_dir_deg, offset_px, seed, pre_t1_s,
                  rod_travel, c_start, supersample, film_width_px, noise, blur, vignette,
-                 smooth):
+                 smooth, homography, background_image):
     shapes, times, t_pre, fps = _frame_plan(shapes, times_s, fps, pre_t1_s)
     look = _resolve_look(look, {"film_width_px": film_width_px, "noise": noise, "blur": blur,
                                 "vignette": vignette})
@@ -459,18 +534,36 @@ def _iter_render(shapes, times_s, *, pins, look, width_px, height_px, fps, px_pe
     span_y = float(dev[:, 1].max() - dev[:, 1].min()) + 2 * look.pin_radius_d1 + 0.2
     if pre_t1_s > 0:
         span_x += rod_travel
-    if px_per_d1 is None:
-        px_per_d1 = 0.85 * min(width / span_x, height / span_y)
-    px_per_d1 = float(px_per_d1)
-    H = camera_homography(pins, width, height, px_per_d1, rotation_deg=rotation_deg,
-                          perspective=perspective, perspective_dir_deg=perspective_dir_deg,
-                          offset_px=offset_px)
+    if homography is not None:
+        H = np.asarray(homography, dtype=float)
+        if H.shape != (3, 3) or not np.all(np.isfinite(H)) or abs(H[2, 2]) < 1e-300:
+            raise ValueError("homography must be a finite 3x3 matrix (device d1 units -> px)")
+        H = H / H[2, 2]
+        if px_per_d1 is None:  # local scale at the device centre (pin sizes, metadata)
+            c = np.mean(pins, axis=0)
+            e = 1e-3
+            q = apply_homography(H, np.array([c, c + [e, 0.0], c + [0.0, e]]))
+            a, b = q[1] - q[0], q[2] - q[0]
+            px_per_d1 = math.sqrt(abs(float(a[0] * b[1] - a[1] * b[0]))) / e
+        px_per_d1 = float(px_per_d1)
+    else:
+        if px_per_d1 is None:
+            px_per_d1 = 0.85 * min(width / span_x, height / span_y)
+        px_per_d1 = float(px_per_d1)
+        H = camera_homography(pins, width, height, px_per_d1, rotation_deg=rotation_deg,
+                              perspective=perspective, perspective_dir_deg=perspective_dir_deg,
+                              offset_px=offset_px)
     ss = int(supersample)
     if not 1 <= ss <= 8:
         raise ValueError(f"supersample must be in 1..8, got {supersample!r}")
     scene = _Scene(width, height, H, look, ss, px_per_d1, float(d1_m))
     rng = np.random.default_rng(seed)
     bg = _background(width, height, look, rng)
+    if background_image is not None:  # after _background: the noise stream stays the same
+        bg = np.asarray(background_image, dtype=np.float32)
+        if bg.shape != (height, width) or not np.all(np.isfinite(bg)):
+            raise ValueError(f"background_image must be a finite ({height}, {width}) array of "
+                             f"grey levels 0..1, got shape {bg.shape}")
     vig = _vignette(width, height, look.vignette) if look.vignette > 0 else None
     meta = {
         "synthetic": True,
@@ -537,7 +630,7 @@ _DEFAULTS = dict(pins=None, look="backlit", width_px=640, height_px=None, fps=No
                  px_per_d1=None, d1_m=0.04, rotation_deg=0.0, perspective=0.0,
                  perspective_dir_deg=30.0, offset_px=(0.0, 0.0), seed=0, pre_t1_s=0.0,
                  rod_travel=0.15, c_start=None, supersample=4, film_width_px=None, noise=None,
-                 blur=None, vignette=None, smooth=1)
+                 blur=None, vignette=None, smooth=1, homography=None, background_image=None)
 
 
 def _truth_frame(rows: list[dict], meta: dict):
@@ -614,6 +707,15 @@ def render_experiment(shapes: Sequence | Callable, times_s, *, path, codec: str 
         Fixed-pin spacing in metres (default 0.04), for the ``*_m`` truth columns.
     rotation_deg, perspective, perspective_dir_deg, offset_px
         Camera pose (see :func:`camera_homography`).
+    homography : (3, 3) array, optional
+        The camera map itself, device coordinates (units of d1, y up, the frame of ``pins``)
+        to image pixels; replaces the pose options (used to replicate a measured camera, e.g.
+        from a :class:`pipeline.calibrate.Calibration`). ``px_per_d1`` then defaults to its
+        local scale at the device centre.
+    background_image : (height, width) array, optional
+        Static background grey levels (0..1 of full scale) instead of the look's smooth
+        random field (``background`` and ``unevenness`` are then not used), e.g. a measured
+        one.
     film_width_px, noise, blur, vignette : float, optional
         Override the look's values.
     seed : int

@@ -16,7 +16,9 @@ paper's μ values give :math:`\hat\mu` = 0.336 (SDS) and 1.39 (BLG).
 
 Columns of the table (:data:`TABLE1_COLUMNS` first, in this order)
 ------------------------------------------------------------------
-``solution`` (index), ``lambda, lambda_stderr, mu, mu_stderr, E, E_stderr`` (this fit, SI),
+``solution`` (index), ``lambda, lambda_stderr, mu, mu_stderr, E, E_stderr`` (this fit, SI;
+``*_stderr`` is the reported standard uncertainty: statistical (+) closure test when one ran,
+with the parts in ``*_stat_err`` and ``*_sys_err``, NaN without closure test),
 then ``mu_hat, mu_hat_stderr, E_hat, E_hat_stderr, T_lambda_s, T_lambda_s_stderr,
 corr_mu_hat_E_hat``, the paper-label readings of this fit ``lambda_paper_Pa_s,
 mu_paper_mPa_m_s, mu_paper_mPa_m_s_stderr, E_paper_mN_m, E_paper_mN_m_stderr``, the model
@@ -25,7 +27,8 @@ bic_vf``, the paper's Table I ``paper_lambda, paper_mu_label, paper_E_label, pap
 and their SI values under the reading above ``paper_mu, paper_E, paper_mu_hat, paper_E_hat``,
 the generating values ``gen_lambda, gen_mu, gen_E, gen_mu_hat, gen_E_hat,
 gen_mu_paper_mPa_m_s`` (NaN for real data), the criteria ``lambda_rel_error, lambda_ok,
-mu_z, mu_ok, E_z, E_ok, vf_lambda_larger``, and ``model, method, success, message``.
+mu_z, mu_ok, E_z, E_ok, mu_z_stat, E_z_stat, vf_lambda_larger``, and ``model, method,
+success, message``.
 """
 
 from __future__ import annotations
@@ -109,12 +112,22 @@ def _row(entry: Table1Entry) -> dict:
     der = fit.derived if ok else None
     val = fit.values if ok else None
     row: dict = {"solution": entry.solution}
+
+    def put(frame, k):
+        # *_stderr: the reported standard uncertainty, i.e. statistical (+) closure when the
+        # closure test ran (pipeline.closure), else statistical; the parts beside it
+        row[k] = _get(frame, k)
+        stat = _get(frame, k, "stderr")
+        has = frame is not None and "total_err" in frame.columns
+        tot = _get(frame, k, "total_err") if has else math.nan
+        row[f"{k}_stderr"] = tot if math.isfinite(tot) else stat
+        row[f"{k}_stat_err"] = stat
+        row[f"{k}_sys_err"] = _get(frame, k, "sys_err") if has else math.nan
+
     for k in ("lambda", "mu", "E"):
-        row[k] = _get(der, k)
-        row[f"{k}_stderr"] = _get(der, k, "stderr")
+        put(der, k)
     for k in ("mu_hat", "E_hat", "T_lambda_s"):
-        row[k] = _get(val, k)
-        row[f"{k}_stderr"] = _get(val, k, "stderr")
+        put(val, k)
     corr = math.nan
     if ok and fit.correl is not None and len(fit.correl):
         try:
@@ -124,8 +137,7 @@ def _row(entry: Table1Entry) -> dict:
     row["corr_mu_hat_E_hat"] = corr
     row["lambda_paper_Pa_s"] = _get(der, "lambda_paper_Pa_s")
     for k in ("mu_paper_mPa_m_s", "E_paper_mN_m"):
-        row[k] = _get(der, k)
-        row[f"{k}_stderr"] = _get(der, k, "stderr")
+        put(der, k)
     vf_ok = vf is not None and bool(getattr(vf, "success", False))
     row["lambda_vf"] = _get(vf.derived, "lambda") if vf_ok else math.nan
     row["lambda_vf_stderr"] = _get(vf.derived, "lambda", "stderr") if vf_ok else math.nan
@@ -167,15 +179,18 @@ def acceptance(row: Mapping) -> dict:
     r"""The replication criteria for one row (NaN/None where they cannot be judged).
 
     * ``lambda_ok``: :math:`|\lambda - \lambda_{gen}| \le 3\,\%\ \lambda_{gen}`;
-    * ``mu_ok``, ``E_ok``: within :data:`N_SIGMA` reported standard errors of the generating
-      value (``mu_z``, ``E_z`` are the distances in standard errors);
+    * ``mu_ok``, ``E_ok``: within :data:`N_SIGMA` reported standard uncertainties
+      (``*_stderr``: statistical (+) closure when the closure test ran) of the generating
+      value (``mu_z``, ``E_z`` are the distances in those; ``mu_z_stat``, ``E_z_stat`` in the
+      statistical errors alone);
     * ``vf_lambda_larger``: the VF-only λ exceeds the VF+ST λ, as in the paper.
 
     Returns
     -------
     dict
         ``lambda_rel_error`` (signed, fraction), ``lambda_ok``, ``mu_z``, ``mu_ok``, ``E_z``,
-        ``E_ok``, ``vf_lambda_larger`` (bool, or None when not judgeable).
+        ``E_ok``, ``mu_z_stat``, ``E_z_stat``, ``vf_lambda_larger`` (bool, or None when not
+        judgeable).
     """
     out: dict = {}
     lam, glam = float(row.get("lambda", math.nan)), float(row.get("gen_lambda", math.nan))
@@ -193,6 +208,9 @@ def acceptance(row: Mapping) -> dict:
             out[f"{k}_ok"] = abs(out[f"{k}_z"]) <= N_SIGMA
         else:
             out[f"{k}_z"], out[f"{k}_ok"] = math.nan, None
+        st = float(row.get(f"{k}_stat_err", math.nan))
+        out[f"{k}_z_stat"] = ((v - g) / st if math.isfinite(v) and math.isfinite(g)
+                              and math.isfinite(st) and st > 0 else math.nan)
     lvf = float(row.get("lambda_vf", math.nan))
     out["vf_lambda_larger"] = (bool(lvf > lam) if math.isfinite(lvf) and math.isfinite(lam)
                                else None)
@@ -258,6 +276,46 @@ def _words(df) -> list[str]:
     return out
 
 
+def _has_closure(r) -> bool:
+    return math.isfinite(float(r.get("lambda_sys_err", math.nan)))
+
+
+def _z_text(r, k: str) -> str:
+    z = float(r[f"{k}_z"])
+    if not math.isfinite(z):
+        return ""
+    zs = float(r.get(f"{k}_z_stat", math.nan))
+    if _has_closure(r) and math.isfinite(zs):
+        return f" ({z:+.2f} σ of the combined uncertainty; {zs:+.2f} σ of the statistical alone)"
+    return f" ({z:+.2f} σ)"
+
+
+def _split_lines(df) -> list[str]:
+    """The uncertainty split (statistical, closure, combined) of λ, μ, E, per solution."""
+    rows = []
+    for sol, r in df.iterrows():
+        if not _has_closure(r):
+            continue
+        for k, name, scale, unit in (("lambda", "λ", 1.0, "Pa·s/m"), ("mu", "μ", 1.0, "Pa·s/m"),
+                                     ("E", "E", 1e3, "mN/m")):
+            v = float(r[k])
+            parts = [float(r[f"{k}_stat_err"]), float(r[f"{k}_sys_err"]), float(r[f"{k}_stderr"])]
+            cells = " | ".join(f"{p * scale:.2g} ({100 * p / abs(v):.2g} %)" if v else "—"
+                               for p in parts)
+            rows.append(f"| {sol} | {name} ({unit}) | {v * scale:.4g} | {cells} |")
+    if not rows:
+        return []
+    return ["## Uncertainty: statistical and closure test", "",
+            "Statistical: lmfit's standard error (independent, equal errors assumed). Closure: "
+            "the same analysis run on SYNTHETIC replicas of each video (the fitted films, the "
+            "run's camera, frame rate, codec, background and look; `pipeline.closure`): their "
+            "mean offset from their truth and the scatter beyond the statistical error. "
+            "Combined: the two in quadrature — the ± of the table above and `*_stderr` of "
+            "table1.csv (the parts are `*_stat_err`, `*_sys_err`).", "",
+            "| solution | quantity | value | statistical | closure | combined |",
+            "|---|---|---|---|---|---|", *rows, ""]
+
+
 def _criteria_lines(df) -> list[str]:
     lines = []
     for sol, r in df.iterrows():
@@ -265,10 +323,8 @@ def _criteria_lines(df) -> list[str]:
         lines.append(
             f"{sol}: λ within 3 % of the generating value: {_yes(r['lambda_ok'])}"
             + (f" ({100 * lre:+.2f} %)" if math.isfinite(lre) else "")
-            + f"; μ within 2σ: {_yes(r['mu_ok'])}"
-            + (f" ({float(r['mu_z']):+.2f} σ)" if math.isfinite(float(r['mu_z'])) else "")
-            + f"; E within 2σ: {_yes(r['E_ok'])}"
-            + (f" ({float(r['E_z']):+.2f} σ)" if math.isfinite(float(r['E_z'])) else "")
+            + f"; μ within 2σ: {_yes(r['mu_ok'])}" + _z_text(r, "mu")
+            + f"; E within 2σ: {_yes(r['E_ok'])}" + _z_text(r, "E")
             + f"; VF-only λ larger than VF+ST λ: {_yes(r['vf_lambda_larger'])}"
             + (f" ({_v(float(r['lambda_vf']))} vs {_v(float(r['lambda']))} Pa·s/m)"
                if math.isfinite(float(r["lambda_vf"])) else ""))
@@ -325,21 +381,28 @@ def table1_markdown(df, *, synthetic: bool = True, title: str = "Table I, replic
     lines += ["", "Lower AIC/BIC is better; a difference above ~10 is decisive. With uniform "
               "weights (the default) √(reduced χ²) is the RMS residual as a fraction of the final "
               "length; with `--weights errors`, in units of the stated errors.", ""]
+    lines += _split_lines(df)
     if synthetic:
         lines += ["## Replication criteria", "",
                   "λ within 3 % of the generating value; μ and E within 2 reported standard "
-                  "errors of theirs; the VF-only λ larger than the VF+ST λ (as in the paper).",
-                  ""]
+                  "uncertainties of theirs (combined statistical and closure-test uncertainty "
+                  "where the closure test ran); the VF-only λ larger than the VF+ST λ (as in "
+                  "the paper).", ""]
         lines += [f"- {ln}" for ln in _criteria_lines(df)] + [""]
     lines += ["## How well each value is determined", ""]
     lines += [f"- {ln}" for ln in _words(df)]
-    lines += ["", "The paper quotes ±0.02 on every entry. The uncertainties above are "
-              "statistical: lmfit standard errors (covariance scaled by the reduced χ²), "
-              "propagated with the correlations. They do not contain stage one's systematic, "
-              "time-correlated error, nor that of the simulator's discretisation; where a "
-              "parameter is fixed to a fraction of a per cent (BLG's Ê, both μ) those "
-              "systematics are larger than the stated error. With synthetic data the error "
-              "budget (below, when present) measures them.", "",
+    closure = any(_has_closure(r) for _, r in df.iterrows())
+    lines += ["", "The paper quotes ±0.02 on every entry. The statistical errors are lmfit "
+              "standard errors (covariance scaled by the reduced χ²), propagated with the "
+              "correlations; they assume independent errors of equal size and do not contain "
+              "stage one's systematic, time-correlated error, which where a parameter is fixed "
+              "to a fraction of a per cent (BLG's Ê, both μ) is larger than they are. "
+              + ("The closure test measures it on synthetic replicas of each run (it does not "
+                 "cover a look the renderer cannot draw, nor model error). "
+                 if closure else "These values carry statistical errors only (no closure "
+                 "test). ")
+              + "With synthetic data the error budget (below, when present) measures it "
+              "against the truth.", "",
               "## Units", "", UNITS_NOTE, ""]
     return "\n".join(lines)
 
@@ -363,7 +426,8 @@ def table1_latex(df, *, synthetic: bool = True) -> str:
            "elasticity $E$ from a VF+ST fit" + (" of SYNTHETIC data" if synthetic else "")
            + ", beside the paper's Table~I. SI units: $\\lambda$, $\\mu$ in Pa\\,s/m, $E$ in "
            "mN/m; the paper's $\\mu$ label `mPa m s' is read as $\\hat\\mu\\lambda d_1$ in "
-           "mPa\\,s. Uncertainties are one standard error.")
+           "mPa\\,s. Uncertainties are one standard uncertainty (statistical and, where a "
+           "closure test ran, its systematic part combined).")
     out = ["\\begin{table}", f"\\caption{{{cap}}}", "\\label{tab:table1-replicated}",
            "\\begin{tabular}{|l|l|c|c|c|c|c|}", "\\hline",
            " & & $\\lambda$ & $\\mu$ & $\\mu$ (paper label) & $E$ & $\\lambda_{VF}$ \\\\",

@@ -16,6 +16,9 @@ from __future__ import annotations
 
 import argparse
 
+#: default number of closure-test replicas for video input (see pipeline.closure)
+CLOSURE_DEFAULT = 4
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("inputs", nargs="+", metavar="INPUT",
@@ -65,6 +68,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "statistical only and understate fast-moving frames)")
     parser.add_argument("--no-conf", action="store_true",
                         help="skip conf_interval and the confidence region (faster)")
+    parser.add_argument("--closure", type=int, default=CLOSURE_DEFAULT, metavar="N",
+                        help="video input: measure stage one's systematic error with N "
+                        "SYNTHETIC replicas of the run (rendered, extracted and fitted like "
+                        f"it; ~5-15 s each on 2 cores; default {CLOSURE_DEFAULT}; 0 = off, "
+                        "the errors are then statistical only)")
     parser.add_argument("--region-n", type=int, default=9, help="profile grid points per axis")
     parser.add_argument("--cache-dir", default=".foamt1-cache",
                         help="simulation cache (default .foamt1-cache; 'none' to disable)")
@@ -157,6 +165,10 @@ def run(args: argparse.Namespace) -> int:
                                             **common))
                     except InputError as exc:
                         notes.append(f"comparison with {m} not run: {exc}")
+                n_cl = int(getattr(args, "closure", 0) or 0)
+                if n_cl > 0 and res.success and "stage1" in meta:
+                    res = _with_closure(res, table, meta, path, common, args, n_cl,
+                                        Path(work) / f"{name}_closure")
                 if notes:
                     from dataclasses import replace
 
@@ -212,6 +224,18 @@ def run(args: argparse.Namespace) -> int:
     return 0 if n_bad == 0 else 1
 
 
+def _with_closure(res, table, meta, path, common: dict, args, n: int, workdir):
+    """The fit with its closure-test errors (pipeline.closure); the statistical result stands
+    if the test cannot run."""
+    from ..closure import closure_test, with_systematics
+
+    opts = {k: v for k, v in common.items() if k not in ("w", "where")}
+    opts.update(model=args.model, method=args.method)
+    cl = closure_test(res, table, meta, source=path, fit_options=opts, workdir=workdir,
+                      n_replicas=n, progress=True)
+    return with_systematics(res, cl)
+
+
 def _summary_values(res) -> dict:
     out = {"model": res.model, "method": res.method, "redchi": res.redchi, "aic": res.aic,
            "bic": res.bic}
@@ -223,12 +247,15 @@ def _summary_values(res) -> dict:
         if k in res.derived.index:
             out[k] = res.derived.loc[k, "value"]
             out[f"{k}_stderr"] = res.derived.loc[k, "stderr"]
+            if "total_err" in res.derived.columns:
+                out[f"{k}_total_err"] = res.derived.loc[k, "total_err"]
     return out
 
 
 def _summary_md(df) -> str:
-    cols = [c for c in ("name", "status", "model", "method", "lambda", "lambda_stderr", "mu",
-                        "mu_stderr", "E", "E_stderr", "mu_hat", "E_hat", "redchi", "message")
+    cols = [c for c in ("name", "status", "model", "method", "lambda", "lambda_stderr",
+                        "lambda_total_err", "mu", "mu_stderr", "mu_total_err", "E", "E_stderr",
+                        "E_total_err", "mu_hat", "E_hat", "redchi", "message")
             if c in df.columns]
     lines = ["# foamt1 run: summary", "", "Units: lambda, mu in Pa·s/m; E in N/m.", "",
              "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]

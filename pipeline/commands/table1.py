@@ -49,6 +49,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-conf", action="store_true",
                         help="skip conf_interval and the confidence region (faster)")
     parser.add_argument("--region-n", type=int, default=7, help="profile grid points per axis")
+    parser.add_argument("--closure", type=int, default=4, metavar="N",
+                        help="closure test with N SYNTHETIC replicas of each video run for the "
+                        "systematic error (default 4; 0 = off: statistical errors only)")
     parser.add_argument("--cache-dir", default=".foamt1-cache",
                         help="simulation cache (default .foamt1-cache; 'none' to disable)")
 
@@ -139,7 +142,7 @@ def extraction_error(table, truth_csv: Path) -> dict:
 
 def run_solution(ex: dict, solution: str, *, input_kind: str, method: str, conf: bool,
                  region_n: int, cache_dir, workdir: Path, progress: bool = True,
-                 weights: str = "uniform") -> dict:
+                 weights: str = "uniform", closure: int = 0) -> dict:
     """Stage one (video) or CSV -> vfst fit -> vf fit, for one bundled example.
 
     Returns a dict with ``entry`` (:class:`pipeline.tables.Table1Entry`), ``table`` (the l1 table
@@ -160,6 +163,15 @@ def run_solution(ex: dict, solution: str, *, input_kind: str, method: str, conf:
                   cache_dir=cache_dir, where=str(src), weights=weights)
     fit = fit_l1(table, model="vfst", method=method, conf=conf, region_n=region_n,
                  progress=progress, **common)
+    if closure > 0 and input_kind == "video" and fit.success and "stage1" in meta:
+        from ..closure import closure_test, with_systematics
+
+        opts = {k: v for k, v in common.items() if k not in ("w", "where")}
+        cl = closure_test(fit, table, meta, source=src,
+                          workdir=Path(workdir) / f"closure_{solution}",
+                          fit_options={**opts, "model": "vfst", "method": method},
+                          n_replicas=closure, progress=progress)
+        fit = with_systematics(fit, cl)
     fit_vf = fit_l1(table, model="vf", method=method, conf=False, **common)
     truth_csv = Path(str(ex["video"]) + ".truth.csv")
     # the stage-one table as written by the loader (with its frame column and sidecar)
@@ -210,26 +222,33 @@ def error_budget(runs: dict) -> tuple[str, dict]:
                                    ("mu", "mu", 1.0, "Pa·s/m"), ("E", "E", 1e3, "mN/m")):
             gv = float(g[gk])
             ve, se = (float(x) for x in fit.derived.loc[q, ["value", "stderr"]])
+            sc = (float(fit.derived.loc[q, "total_err"]) if "total_err" in fit.derived.columns
+                  else math.nan)
             vt = float(tf.derived.loc[q, "value"])
             d = {"generating": gv, "exact_fit": vt, "video_fit": ve, "video_stderr": se,
                  "model_fit_rel": vt / gv - 1, "stage_one_rel": (ve - vt) / gv,
-                 "total_rel": ve / gv - 1, "stderr_rel": se / gv}
+                 "total_rel": ve / gv - 1, "stderr_rel": se / gv,
+                 "combined_err_rel": sc / gv}
             data[sol][q] = d
             z = (ve - gv) / se if se > 0 else math.nan
+            zc = (f" | {100 * sc / gv:.2f} % ({(ve - gv) / sc:+.1f} σ)" if math.isfinite(sc)
+                  and sc > 0 else " | —")
             rows.append(f"| {sol} | {q} ({unit}) | {gv * scale:.4g} | {vt * scale:.4g} "
                         f"({100 * d['model_fit_rel']:+.2f} %) | {ve * scale:.4g} "
                         f"({100 * d['total_rel']:+.2f} %) | {100 * d['stage_one_rel']:+.2f} % "
-                        f"| {100 * d['stderr_rel']:.2f} % ({z:+.1f} σ) |")
+                        f"| {100 * d['stderr_rel']:.2f} % ({z:+.1f} σ){zc} |")
     if not rows:
         return "", data
     md = ["## Error budget (the synthetic truth is known)", "",
           "The same fit run on the renderer's exact l1 (exact times and w) shows what the model "
           "and the fit alone get wrong; the rest of the video fit's error comes from stage one "
-          "(the l1 measured in the video). The reported stderr is statistical only: it does not "
-          "contain stage one's systematic error, which is time-correlated and, where a "
-          "parameter is fixed to a fraction of a per cent, larger than it.", "",
+          "(the l1 measured in the video). The statistical stderr does not contain stage one's "
+          "systematic error, which is time-correlated and, where a parameter is fixed to a "
+          "fraction of a per cent, larger than it; the combined uncertainty adds the closure "
+          "test's estimate of it (made without the truth, from replicas of the run).", "",
           "| solution | quantity | generating | fit of exact l1 | fit of video | stage-one part "
-          "| reported stderr of the video fit (z) |", "|---|---|---|---|---|---|---|", *rows, ""]
+          "| statistical stderr (z) | combined with closure (z) |",
+          "|---|---|---|---|---|---|---|---|", *rows, ""]
     return "\n".join(md), data
 
 
@@ -287,7 +306,8 @@ def run(args: argparse.Namespace) -> int:
                 r = run_solution(examples[sol], sol, input_kind=args.input_kind,
                                  method=args.method, conf=not args.no_conf,
                                  region_n=args.region_n, cache_dir=cache, workdir=Path(work),
-                                 weights=getattr(args, "weights", "uniform"))
+                                 weights=getattr(args, "weights", "uniform"),
+                                 closure=int(getattr(args, "closure", 0) or 0))
             except InputError as exc:
                 failures[sol] = str(exc)
                 log.error("%s: %s", sol, exc)

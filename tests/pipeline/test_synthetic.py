@@ -150,3 +150,47 @@ def test_smooth_polyline_passes_through_nodes_and_follows_the_curve():
     assert dev_fine < dev_poly / 10
     np.testing.assert_array_equal(smooth_polyline(nodes, 1), nodes)
     np.testing.assert_array_equal(smooth_polyline(nodes[:2], 4), nodes[:2])
+
+
+def _scene(**kw):
+    return sy.render_frames(sy.demo_shapes(), 0.002 + np.arange(4) / 200.0,
+                            width_px=240, look="backlit", smooth=4, seed=5, **kw)
+
+
+def test_compiled_distance_field_equals_the_numpy_reference(monkeypatch):
+    """The numba kernels do the reference's arithmetic: the frames are the same to the bit
+    (noise off: a float32 rounding difference would otherwise hide in the noise)."""
+    kw = dict(noise=0.0, rotation_deg=4.0, perspective=0.03)
+    monkeypatch.setattr(sy, "USE_COMPILED", False)
+    _, ref = _scene(**kw)
+    monkeypatch.setattr(sy, "USE_COMPILED", True)
+    _, got = _scene(**kw)
+    assert got.dtype == ref.dtype and got.shape == ref.shape
+    assert np.array_equal(got, ref)
+    assert (ref < 200).sum() > 500  # films and pins were drawn (not a blank comparison)
+
+
+def test_homography_option_reproduces_the_camera_pose():
+    """A camera given as its homography renders exactly what the pose options render."""
+    truth, a = _scene(rotation_deg=-3.0, perspective=0.02)
+    H = np.array(truth.attrs["homography_d1_to_px"])
+    truth2, b = _scene(homography=H, px_per_d1=truth.attrs["px_per_d1"])
+    assert np.array_equal(a, b)
+    np.testing.assert_allclose(truth2["l1_px"], truth["l1_px"], rtol=0, atol=1e-9)
+    with pytest.raises(ValueError, match="homography"):
+        _scene(homography=np.ones((2, 2)))
+    # without px_per_d1 the scale defaults to the map's local one at the device centre
+    truth3, _ = _scene(homography=H)
+    assert truth3.attrs["px_per_d1"] == pytest.approx(truth.attrs["px_per_d1"], rel=0.03)
+
+
+def test_background_image_replaces_the_random_field():
+    h, w = 180, 240
+    yy, xx = np.mgrid[0:h, 0:w]
+    bg = (0.3 + 0.4 * xx / w).astype(np.float32)
+    _, f = _scene(background_image=bg, noise=0.0, vignette=0.0)
+    # far from films and pins (the frame's corners) the pixels are the given background
+    for sl in ((slice(0, 6), slice(0, 6)), (slice(h - 6, h), slice(w - 6, w))):
+        np.testing.assert_allclose(f[0][sl] / 255.0, bg[sl], atol=0.5 / 255 + 1e-6)
+    with pytest.raises(ValueError, match="background_image"):
+        _scene(background_image=np.zeros((10, 10)))

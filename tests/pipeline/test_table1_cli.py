@@ -174,7 +174,7 @@ def test_missing_example_is_a_clear_error(tmp_path, capsys):
 def test_table1_from_video(tmp_path, fake_simulator):
     pytest.importorskip("pipeline.extract", reason="stage one (pipeline.extract) not built yet")
     gen = _make_example(tmp_path / "data", video=True)
-    rc, out = _run(tmp_path, "video", "--no-conf")
+    rc, out = _run(tmp_path, "video", "--no-conf", "--closure", "0")
     df = pd.read_csv(out / "table1.csv")
     r = df.iloc[0]
     assert rc == 0, (out / "index.md").read_text()
@@ -214,3 +214,51 @@ def test_error_budget_splits_model_and_stage_one():
     assert data["X"]["E"]["stage_one_rel"] == pytest.approx(0.025)
     assert "Error budget" in md and "| X | lambda" in md
     assert error_budget({"X": {"entry": entry, "truth_fit": None}}) == ("", {})
+
+
+def _fake_shapes(model, theta, w, l0, sim_params, tau):
+    """Straight films whose l1 follows the analytic stand-in (the replica's simulation)."""
+    from simulator import Geometry
+
+    geom = Geometry.symmetric(w)
+    lf, l0_ = geom.l1_equilibrium_estimate(), geom.l0
+    L = lf - (lf - l0_) * _shape(tau, model, theta["mu_hat"], theta["E_hat"])
+    p = geom.pins
+    out = []
+    for x in L:
+        vl, vr = np.array([-x / 2, 0.0]), np.array([x / 2, 0.0])
+        out.append([np.array([vl, vr]), np.array([vl, p[0]]), np.array([vl, p[1]]),
+                    np.array([vr, p[2]]), np.array([vr, p[3]])])
+    return out, geom
+
+
+def test_table1_from_video_with_closure(tmp_path, fake_simulator, monkeypatch):
+    """The closure test end to end: replicas rendered (in worker processes), extracted and
+    fitted; its errors reach table1.csv, the criteria, params.json and the report."""
+    pytest.importorskip("pipeline.extract", reason="stage one (pipeline.extract) not built yet")
+    import pipeline.closure as cl
+
+    monkeypatch.setattr(cl, "_simulate_shapes", _fake_shapes)
+    gen = _make_example(tmp_path / "data", video=True)
+    rc, out = _run(tmp_path, "video", "--no-conf", "--closure", "2")
+    assert rc == 0, (out / "index.md").read_text()
+    r = pd.read_csv(out / "table1.csv").iloc[0]
+    for k in ("lambda", "mu", "E"):
+        assert np.isfinite(r[f"{k}_sys_err"]) and r[f"{k}_sys_err"] >= 0
+        assert r[f"{k}_stderr"] == pytest.approx(math.hypot(r[f"{k}_stat_err"],
+                                                            r[f"{k}_sys_err"]))
+    assert r["mu_z"] == pytest.approx((r["mu"] - gen["mu"]) / r["mu_stderr"])
+    assert r["mu_z_stat"] == pytest.approx((r["mu"] - gen["mu"]) / r["mu_stat_err"])
+    pj = json.loads((out / SOL / "params.json").read_text())
+    sysd = pj["inputs"]["systematics"]
+    assert sysd["success"], sysd["message"]
+    assert sysd["settings"]["n_replicas_analysed"] == 2
+    # the replicas' truth is the run's fit, and their films are where the run's are
+    assert sysd["truth"]["lambda"] == pytest.approx(pj["lambda"]["value"])
+    assert sysd["settings"]["n_pre_t1_frames"] == 8
+    for rep in sysd["settings"]["replicas"]:
+        assert rep["w_measured"] == pytest.approx(math.sqrt(3.0), rel=0.01)
+    assert pj["lambda"]["total_err"] >= pj["lambda"]["stderr"]
+    md = (out / SOL / "report.md").read_text()
+    assert "closure test" in md and "SYNTHETIC" in md
+    assert "statistical and closure test" in (out / "table1.md").read_text()
