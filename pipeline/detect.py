@@ -174,11 +174,14 @@ class BranchFit:
         return np.concatenate([self.origin, self.t, self.coef, self.cov.ravel()])
 
     def tangent_at(self, a: float) -> np.ndarray:
+        return np.array(self._tangent_xy(a))
+
+    def _tangent_xy(self, a: float) -> tuple[float, float]:
         s = float(self.slope_at(a))
         tx, ty = self._floats[2:4]
         dx, dy = tx - s * ty, ty + s * tx
         nd = math.hypot(dx, dy)
-        return np.array([dx / nd, dy / nd])
+        return dx / nd, dy / nd
 
 
 def _new_fit(origin, t, coef, cov, a_lo, a_hi, n_bins, width_px, amplitude,
@@ -1650,16 +1653,16 @@ def _prior_from_detection(prior: Detection, before: Detection | None, app: Appea
             # the old film is predicted to vanish (T1 now): the new film appears with a
             # finite length, a jump no band around the old vertices follows; trace again
             return None
-    tang = np.zeros((4, 2))
-    curv = np.zeros(4)
-    vidx = _POST_V if prior.phase == "post" else _PRE_V
-    for k in range(4):
+    tang, curv = [], []
+    Vp = prior.vertices.tolist()
+    for k, j in enumerate(_POST_V if prior.phase == "post" else _PRE_V):
         f = prior.branches[k]
         if f is None:
             return None
-        a, _ = f.local(prior.vertices[vidx[k]])
-        tang[k] = f.tangent_at(a)
-        curv[k] = f.coef[2]
+        a, _ = f.local(Vp[j])
+        tang.append(f._tangent_xy(a))
+        curv.append(f._floats[6])  # coef[2]
+    tang, curv = np.array(tang), np.array(curv)
     if before is None or not before.found:
         move = 0.0
     else:
