@@ -41,11 +41,14 @@ from .errors import InputError
 METHODS = ("joint", "paper")
 
 #: Valley descents of the joint fit (see _minimize_tq): from at most this many of the best
-#: start points, those whose start chi2 is within DESCENT_CHI2_FACTOR of the best one's (a
-#: second valley is explored only when the start grid cannot tell them apart; every descent
-#: costs new surrogate nodes on a cold cache).
+#: start points, those whose start chi2 is within DESCENT_CHI2_FACTOR of the best one's
+#: (every descent costs new surrogate nodes on a cold cache). A start's chi2 says how far the
+#: grid point is from a valley floor, not how deep that valley is: with a factor 2 a noisy
+#: SYNTHETIC run (benchmarks/check_closure.py, noisy-640) was descended from one start only,
+#: into a minimum 9 noise units of chi2 above the one near the truth (E -55 % instead of
+#: +10 %) whose starts scored 4.7x the best.
 N_DESCENTS = 3
-DESCENT_CHI2_FACTOR = 2.0
+DESCENT_CHI2_FACTOR = 10.0
 
 #: Relative-stderr thresholds of the plain-words reading.
 WELL_DETERMINED = 0.05
