@@ -66,7 +66,7 @@ def _open_capture(path: Path):
     if prop is not None:
         try:
             cap = cv2.VideoCapture(str(path), cv2.CAP_ANY, [prop, decode_threads()])
-        except cv2.error:
+        except (cv2.error, TypeError):  # (TypeError: an OpenCV without open parameters)
             cap = None
     if cap is None or not cap.isOpened():
         cap = cv2.VideoCapture(str(path))
