@@ -28,6 +28,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="simulation cache (default .foamt1-cache; 'none' to disable)")
     parser.add_argument("--no-conf", action="store_true",
                         help="skip the confidence regions (faster)")
+    parser.add_argument("--closure", type=int, default=4, metavar="N",
+                        help="closure-test replicas per video (default 4; 0 = off)")
 
 
 #: Page titles by the folder name under OUTDIR (others get their folder name).
@@ -80,10 +82,16 @@ def run(args: argparse.Namespace) -> int:
     outdir = Path(args.outdir)
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    ns = argparse.Namespace(outdir=str(outdir / "table1"), data=args.data,
-                            solutions="SDS,BLG", input_kind="video", method="joint",
-                            no_conf=args.no_conf, region_n=7, cache_dir=args.cache_dir)
-    rc = table1.run(ns)
+    # the options `foamt1 table1` would get, every other one at its default (closure test on)
+    p = argparse.ArgumentParser()
+    table1.configure(p)
+    argv = ["-o", str(outdir / "table1"), "--cache-dir", str(args.cache_dir),
+            "--closure", str(getattr(args, "closure", table1.CLOSURE_DEFAULT))]
+    if args.data:
+        argv += ["--data", str(args.data)]
+    if args.no_conf:
+        argv.append("--no-conf")
+    rc = table1.run(p.parse_args(argv))
     timings["Table I replication (stage one + vfst + vf fits, both solutions)"] = (
         time.perf_counter() - t0)
     timings["total"] = time.perf_counter() - t0

@@ -24,6 +24,9 @@ import argparse
 import json
 from pathlib import Path
 
+#: closure-test replicas per video by default (pipeline.closure)
+CLOSURE_DEFAULT = 4
+
 #: Solution -> sub-folder of the data directory.
 FOLDERS = {"SDS": "sds", "BLG": "blg"}
 
@@ -49,7 +52,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-conf", action="store_true",
                         help="skip conf_interval and the confidence region (faster)")
     parser.add_argument("--region-n", type=int, default=7, help="profile grid points per axis")
-    parser.add_argument("--closure", type=int, default=4, metavar="N",
+    parser.add_argument("--closure", type=int, default=CLOSURE_DEFAULT, metavar="N",
                         help="closure test with N SYNTHETIC replicas of each video run for the "
                         "systematic error (default 4; 0 = off: statistical errors only)")
     parser.add_argument("--cache-dir", default=".foamt1-cache",
