@@ -50,7 +50,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
-def cases(quick: bool):
+def cases(quick: bool, by_name: bool = True):
     base = dict(width_px=640, fps=500.0, n=150, tau_s=0.06, codec="MJPG")
     out = [
         ("backlit 640 MJPG", dict(base, look="backlit")),
@@ -66,7 +66,7 @@ def cases(quick: bool):
     out.append(("vfst SDS-like 640 1000 fps", dict(base, look="backlit", fps=1000.0,
                                                   vfst=True, rotation_deg=2.0)))
     out = out[:2] if quick else out
-    if "--only" in sys.argv:
+    if by_name and "--only" in sys.argv:
         want = sys.argv[sys.argv.index("--only") + 1]
         out = [c for c in out if want in c[0]]
     return out
@@ -207,23 +207,27 @@ def compare(other: Path, videos: Path, reps: int = 7) -> int:
     missing), ``reps`` rounds of plain decoding, extraction with this code, extraction with the
     other code, in turn (order swapped every round); medians, wall and CPU; load average.
     Besides the benchmark's 640 px cases and the bundled videos, any other 640 px wide
-    ``*_synthetic.avi/.mp4`` in ``videos`` is timed too (e.g. a longer record)."""
-    videos.mkdir(parents=True, exist_ok=True)
-    paths = [render(videos, name, c) for name, c in cases(False) if c["width_px"] == 640]
-    if "--only" not in sys.argv:
-        import cv2
+    ``*_synthetic.avi/.mp4`` in ``videos`` is timed too (e.g. a longer record); ``--only TEXT``
+    keeps the videos whose file name contains TEXT."""
+    import cv2
 
-        bundled = sorted(p for p in (ROOT / "data").glob("*/*_synthetic.*")
-                         if p.suffix in (".avi", ".mp4"))
-        # other 640 px wide videos put in DIR (e.g. longer records)
-        names = {p.name for p in paths + bundled}
-        for p in sorted(videos.glob("*_synthetic.*")):
-            if p.suffix in (".avi", ".mp4") and p.name not in names:
-                cap = cv2.VideoCapture(str(p))
-                if cap.get(cv2.CAP_PROP_FRAME_WIDTH) == 640:
-                    paths.append(p)
-                cap.release()
-        paths += bundled
+    videos.mkdir(parents=True, exist_ok=True)
+    only = sys.argv[sys.argv.index("--only") + 1] if "--only" in sys.argv else None
+    paths = [render(videos, name, c) for name, c in cases(False, by_name=False)
+             if c["width_px"] == 640]
+    bundled = sorted(p for p in (ROOT / "data").glob("*/*_synthetic.*")
+                     if p.suffix in (".avi", ".mp4"))
+    # other 640 px wide videos put in DIR (e.g. longer records)
+    names = {p.name for p in paths + bundled}
+    for p in sorted(videos.glob("*_synthetic.*")):
+        if p.suffix in (".avi", ".mp4") and p.name not in names:
+            cap = cv2.VideoCapture(str(p))
+            if cap.get(cv2.CAP_PROP_FRAME_WIDTH) == 640:
+                paths.append(p)
+            cap.release()
+    paths += bundled
+    if only is not None:
+        paths = [p for p in paths if only in p.name]
     new, old = Worker(ROOT), Worker(other)
     print(f"after = {ROOT}, before = {Path(other).resolve()}; medians of {reps} alternated "
           "rounds; all videos SYNTHETIC")
