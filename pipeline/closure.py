@@ -599,6 +599,8 @@ def with_systematics(result, closure: Closure):
 
     A failed closure gives NaN columns and a note saying why (the statistical errors stand).
     """
+    from .fit import STAT_ONLY_NOTE_START, _determination
+
     vals, der = result.values.copy(), result.derived.copy()
     for df in (vals, der):
         st = df["stderr"].to_numpy(float)
@@ -606,6 +608,12 @@ def with_systematics(result, closure: Closure):
                       for k, e in zip(df.index, st, strict=True)])
         df["sys_err"] = s
         df["total_err"] = np.hypot(df["stderr"].to_numpy(float), s)
+    if closure.success and "determination" in vals.columns:
+        # how well a parameter is determined follows the combined error where it is known
+        for k in vals.index:
+            tot, v = float(vals.loc[k, "total_err"]), float(vals.loc[k, "value"])
+            if math.isfinite(tot) and v:
+                vals.loc[k, "determination"] = _determination(abs(tot / v))
     if closure.success:
         parts = []
         for k, lab in (("lambda", "λ"), ("mu", "μ"), ("E", "E")):
@@ -614,12 +622,14 @@ def with_systematics(result, closure: Closure):
                 if math.isfinite(sy) and v:
                     parts.append(f"{lab} {100 * st / abs(v):.2g} % statistical, "
                                  f"{100 * sy / abs(v):.2g} % systematic")
-        note = ("Systematic error of stage one measured by a closure test (a SYNTHETIC replica "
-                "of this run, rendered and analysed the same way): " + "; ".join(parts)
-                + ". The total error adds the two in quadrature; it does not cover a look the "
-                "renderer cannot draw or model error.")
+        note = ("Stage one's systematic error measured by a closure test (SYNTHETIC replicas "
+                "of this run, rendered, extracted and fitted the same way): " + "; ".join(parts)
+                + ". The combined error (total_err) adds the two in quadrature and sets the "
+                "determination above; it does not cover a look the renderer cannot draw, nor "
+                "model error.")
     else:
         note = f"No systematic error estimate: {closure.message}. The errors are statistical."
     inputs = {**result.inputs, "systematics": closure.to_dict()}
-    return replace(result, values=vals, derived=der, inputs=inputs,
-                   notes=tuple(result.notes) + (note,))
+    notes = tuple(n for n in result.notes
+                  if not (closure.success and n.startswith(STAT_ONLY_NOTE_START)))
+    return replace(result, values=vals, derived=der, inputs=inputs, notes=notes + (note,))

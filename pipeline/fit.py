@@ -50,6 +50,10 @@ METHODS = ("joint", "paper")
 N_DESCENTS = 3
 DESCENT_CHI2_FACTOR = 10.0
 
+#: Opening of the reading's note that the error bars are statistical only (replaced when a
+#: closure test measured the systematic part, pipeline.closure.with_systematics).
+STAT_ONLY_NOTE_START = "These error bars are statistical (residuals treated as independent)."
+
 #: Relative-stderr thresholds of the plain-words reading.
 WELL_DETERMINED = 0.05
 POORLY_DETERMINED = 0.25
@@ -1125,7 +1129,7 @@ def _reading(model, vdf, derived, correl, region, names, method) -> list[str]:
                      "the criterion crossing (propagated by refitting), but the profile region "
                      "is conditional on that crossing time and on t0 = 0, so it is too narrow; "
                      "prefer the joint method for intervals.")
-    notes.append("These error bars are statistical (residuals treated as independent). They do "
+    notes.append(STAT_ONLY_NOTE_START + " They do "
                  "not include systematic, time-correlated errors of the measured l1 (from the "
                  "image analysis) or of the simulation; on synthetic videos with known truth "
                  "those moved lambda by 1-3 % and E by up to 0.6 % (docs/table1.md), more than "

@@ -184,7 +184,7 @@ def _errors_md(result) -> list[str]:
                 ""]
     st = sysd.get("settings", {})
     lines += ["",
-              f"`sys_err` comes from a closure test: {sysd.get('message', '')}. Each replica "
+              f"`sys_err` comes from a {sysd.get('message', 'closure test')}. Each replica "
               "is a SYNTHETIC video of this run (the fitted films, the run's camera "
               "homography, frame rate, frame count and codec, background and look measured "
               "on the run), analysed by the same stage one and fit; `sys_err` = "
@@ -195,16 +195,16 @@ def _errors_md(result) -> list[str]:
     rows = ["| quantity | fitted | replicas' mean offset | replicas' scatter |",
             "|---|---|---|---|"]
 
-    def rel(x: float, ref: float) -> str:
+    def rel(x: float, ref: float, sign: str = "+") -> str:
         if x is None or not math.isfinite(x):
             return "n/a"
-        return f"{x:+.3g} ({100 * x / ref:+.2f} %)" if ref else f"{x:+.3g}"
+        return f"{x:{sign}.3g} ({100 * x / ref:{sign}.2f} %)" if ref else f"{x:{sign}.3g}"
 
     for k in ("lambda", "mu", "E", "mu_hat", "E_hat", "T_lambda_s"):
         if k in bias:
             tv = float(sysd.get("truth", {}).get(k, math.nan))
             rows.append(f"| {k} | {tv:.5g} | {rel(bias[k], tv)} | "
-                        f"{rel(spread.get(k, math.nan), tv)} |")
+                        f"{rel(spread.get(k, math.nan), abs(tv), '')} |")
     return lines + rows + [""]
 
 

@@ -55,7 +55,18 @@ def test_with_systematics_adds_columns_params_json_and_report():
                    truth={"lambda": 2.0, "E": 0.05, "mu_hat": 1.0},
                    settings={"spread": {"lambda": 0.01, "E": 0.0002, "mu_hat": 0.02},
                              "n_replicas_analysed": 4})
+    from dataclasses import replace
+
+    from pipeline.fit import STAT_ONLY_NOTE_START
+
+    res = replace(res, notes=(STAT_ONLY_NOTE_START + " (and so on)", "other note"))
     out = cl.with_systematics(res, c)
+    # the "statistical only" note goes, the others stay; mu_hat's 1 % stderr became 2 %
+    assert not any(n.startswith(STAT_ONLY_NOTE_START) for n in out.notes)
+    assert "other note" in out.notes
+    assert out.values.loc["mu_hat", "determination"] == "good"
+    c10 = replace(c, settings={"spread": {"mu_hat": 0.1}, "n_replicas_analysed": 4})
+    assert cl.with_systematics(res, c10).values.loc["mu_hat", "determination"] == "fair"
     d = out.derived
     assert d.loc["lambda", "sys_err"] == pytest.approx(0.05)
     assert d.loc["E", "sys_err"] == pytest.approx(math.sqrt(0.0003 ** 2 + 0.0002 ** 2 - 1e-8))
@@ -71,6 +82,7 @@ def test_with_systematics_adds_columns_params_json_and_report():
     assert "sys_err" in md and "replicas' mean offset" in md
     # a failed closure: NaN columns and a note that the errors are statistical
     bad = cl.with_systematics(res, cl.Closure(False, "no closure test: CSV input"))
+    assert any(n.startswith(STAT_ONLY_NOTE_START) for n in bad.notes)  # still statistical
     assert bad.derived["sys_err"].isna().all()
     assert bad.derived["total_err"].isna().all()  # unknown, not silently statistical
     assert any("statistical" in n for n in bad.notes)
