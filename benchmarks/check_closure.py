@@ -1,8 +1,8 @@
 """Does the closure-test uncertainty cover the truth? A coverage check on SYNTHETIC runs.
 
-Five configurations, none of which the closure test (``pipeline.closure``) or stage one was
-developed on: different looks, resolutions, frame rates, codecs, camera poses, w and
-rheology. Each is simulated (VF+ST, rtol 1e-6), rendered, and analysed with nothing but
+Ten configurations (two sets of five), none of which the closure test (``pipeline.closure``)
+or stage one was developed on: different looks, resolutions, frame rates, codecs, camera
+poses, w and rheology. Each is simulated (VF+ST, rtol 1e-6), rendered, and analysed with nothing but
 ``foamt1 run VIDEO --gamma-eq G`` (default closure test, 4 replicas). For lambda, mu and E it
 prints the value against the truth in units of the statistical error (z_stat) and of the
 combined statistical + closure uncertainty (z_comb), and counts how many |z| <= 2.
@@ -45,6 +45,22 @@ CONFIGS = {
     "backlit-1024": dict(lam=2.0, mu_hat=1.0, E_hat=3.0, gamma_eq=0.050, w=1.7, fps=400.0,
                          dur_T=16.0, look="backlit", width_px=1024, rotation_deg=0.0,
                          perspective=0.02, codec="MJPG", seed=51),
+    # second set (run after the first five had been analysed; same rules)
+    "sds-like-200fps": dict(lam=0.74, mu_hat=0.34, E_hat=1.13, gamma_eq=0.038, w=1.732,
+                            fps=200.0, dur_T=12.0, look="backlit", width_px=640,
+                            rotation_deg=1.5, perspective=0.0, codec="MJPG", seed=61),
+    "blg-like-png": dict(lam=3.8, mu_hat=1.39, E_hat=3.25, gamma_eq=0.048, w=1.732, fps=250.0,
+                         dur_T=22.0, look="reflected", width_px=480, rotation_deg=-1.0,
+                         perspective=0.01, codec="png-folder", seed=71),
+    "narrow-w-1.3": dict(lam=1.0, mu_hat=0.5, E_hat=1.0, gamma_eq=0.040, w=1.3, fps=800.0,
+                         dur_T=10.0, look="backlit", width_px=640, rotation_deg=0.0,
+                         perspective=0.0, codec="MJPG", seed=81),
+    "wide-w-2.2": dict(lam=1.2, mu_hat=0.8, E_hat=2.0, gamma_eq=0.040, w=2.2, fps=600.0,
+                       dur_T=12.0, look="vignetted", width_px=800, rotation_deg=2.0,
+                       perspective=0.02, codec="MJPG", seed=91),
+    "blurred-320": dict(lam=0.6, mu_hat=0.3, E_hat=0.8, gamma_eq=0.035, w=1.6, fps=500.0,
+                        dur_T=10.0, look="blurred", width_px=320, rotation_deg=-4.0,
+                        perspective=0.0, codec="MJPG", seed=101),
 }
 
 
@@ -63,7 +79,7 @@ def make_run(name: str, cfg: dict, out: Path) -> Path:
                    geom, snapshot_times=times / T, t_max=float(times[-1] / T) * 1.5 + 50)
     if not res.success:
         raise RuntimeError(f"{name}: simulation failed: {res.message}")
-    ext = ".mp4" if cfg["codec"] == "mp4v" else ".avi"
+    ext = {"mp4v": ".mp4", "png-folder": ""}.get(cfg["codec"], ".avi")
     video = out / f"{name}_synthetic{ext}"
     render_experiment(snapshots_at(res, times / T), times, path=video, codec=cfg["codec"],
                       look=cfg["look"], width_px=cfg["width_px"], fps=fps, d1_m=d1,

@@ -3,7 +3,8 @@
 Simulates VF+ST at lambda 1.5 Pa s/m, mu_hat 0.7, E_hat 0.6, gamma_eq 0.030 N/m, w = 1.6,
 renders it 800 px wide with the blurred look, the camera rotated -5 degrees with perspective
 0.03, at 600 fps (MJPG, smooth films), then runs ``foamt1 run VIDEO --gamma-eq 0.030`` with
-nothing else given and prints the fitted values against the truth (value, stderr, z).
+nothing else given and prints the fitted values against the truth (value, stderr, z, and the
+combined statistical + closure-test error with its z).
 
 Usage: ``.venv/bin/python benchmarks/check_unseen.py [--out DIR]`` (about a minute with a cold
 simulation cache: a new w needs every surrogate node).
@@ -62,8 +63,10 @@ def main(argv: list[str] | None = None) -> int:
           f"{p['inputs']['w']:.5g} (truth {TRUTH['w']})")
     for k in ("lambda", "mu_hat", "E_hat", "mu", "E"):
         v, s = p[k]["value"], p[k]["stderr"]
+        c = p[k].get("total_err")  # with the closure test (the default for video)
+        comb = (f"  combined +- {c:.2g} (z {(v - truth[k]) / c:+.1f})" if c else "")
         print(f"{k:7s} {v:.5g} +- {s:.2g}  truth {truth[k]:.5g}  "
-              f"rel {v / truth[k] - 1:+.2%}  z {(v - truth[k]) / s:+.1f}")
+              f"rel {v / truth[k] - 1:+.2%}  z {(v - truth[k]) / s:+.1f}{comb}")
     print(f"report: {out / 'report' / 'report.html'}")
     return 0
 
