@@ -273,7 +273,7 @@ def _read_last(path: Path, fps: float, n: int) -> list[np.ndarray]:
         out = []
         for i in range(max(len(fr) - n, 0), len(fr)):
             try:
-                out.append(np.asarray(fr[i]))
+                out.append(_as_u8(np.asarray(fr[i])))
             except Exception:  # noqa: BLE001 - a truncated tail: use what decodes
                 continue
         if not out:
@@ -283,6 +283,16 @@ def _read_last(path: Path, fps: float, n: int) -> list[np.ndarray]:
         close = getattr(fr, "close", None)
         if close:
             close()
+
+
+def _as_u8(frame: np.ndarray) -> np.ndarray:
+    """8-bit grey levels (the replicas are 8-bit): 16-bit frames scaled by 255/65535, float
+    frames by their maximum, so that widths, contrasts and noise compare across the two."""
+    f = np.asarray(frame)
+    if f.dtype == np.uint8:
+        return f
+    top = 65535.0 if f.dtype == np.uint16 else float(max(np.nanmax(f), 1e-12))
+    return np.clip(np.rint(f.astype(np.float64) * (255.0 / top)), 0, 255).astype(np.uint8)
 
 
 def _measure_frames(frames: list[np.ndarray], cal) -> dict:

@@ -196,3 +196,12 @@ def test_closure_refuses_what_it_cannot_replicate(tmp_path):
     c = cl.closure_test(replace(res, success=False), None, {}, source=tmp_path,
                         fit_options={}, workdir=tmp_path / "w")
     assert not c.success and "did not succeed" in c.message
+
+
+def test_16_bit_frames_are_measured_on_the_replicas_8_bit_scale():
+    f8 = (np.arange(64, dtype=np.uint8).reshape(8, 8) * 3).astype(np.uint8)
+    f16 = f8.astype(np.uint16) * 257  # the same picture in 16 bits
+    np.testing.assert_array_equal(cl._as_u8(f16), f8)
+    assert cl._as_u8(f8) is f8
+    g = cl._as_u8(f8.astype(float) / 1000.0)  # float frames: their maximum is full scale
+    assert g.dtype == np.uint8 and g.max() == 255 and np.all(np.diff(g.ravel()) >= 0)
