@@ -103,9 +103,10 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         video = make_run(name, cfg, out)
         rep = out / f"{name}_report"
+        fps = ["--fps", str(cfg["fps"])] if cfg["codec"] == "png-folder" else []  # a folder
         rc = subprocess.run([sys.executable, "-m", "pipeline.cli", "run", str(video),
                              "--gamma-eq", str(cfg["gamma_eq"]), "--no-conf", "--closure",
-                             str(args.closure), "-o", str(rep)], cwd=ROOT).returncode
+                             str(args.closure), *fps, "-o", str(rep)], cwd=ROOT).returncode
         wall = time.perf_counter() - t0
         if rc != 0:
             print(f"{name}: foamt1 run failed (exit {rc})")
