@@ -458,7 +458,7 @@ def closure_test(result, table, meta: dict, *, source, fit_options: dict, workdi
     from dataclasses import asdict
 
     from .calibrate import Calibration
-    from .fit import fit_l1
+    from .fit import W_SNAP, fit_l1
     from .inputs import device_geometry
     from .synthetic import render_experiment
 
@@ -559,7 +559,12 @@ def closure_test(result, table, meta: dict, *, source, fit_options: dict, workdi
                 errors.append(f"replica {i}: {type(o).__name__}: {o}")
                 continue
             d1_r, w_r = device_geometry(o["meta"], d1_m=d1)
-            fit = fit_l1(o["table"], d1_m=d1_r, w=w_r, conf=False,
+            # the run's surrogate w when the replica measured the same device (it should, to
+            # ~1e-5): its nodes are reused; a w across a snapping boundary would need a whole
+            # new set of simulations (minutes) for a 0.1 % change of the model
+            w_sim = float(result.inputs.get("w_simulated") or math.nan)
+            w_fit = w_sim if abs(w_r / w_sim - 1) < 2 * W_SNAP else w_r
+            fit = fit_l1(o["table"], d1_m=d1_r, w=w_fit, conf=False,
                          where=f"closure replica {i}", **opts)
             if not fit.success:
                 errors.append(f"replica {i}: fit failed ({fit.message})")
@@ -571,7 +576,7 @@ def closure_test(result, table, meta: dict, *, source, fit_options: dict, workdi
                     if k in a_.index and k in b_.index:
                         b[k] = float(b_.loc[k, "value"]) - float(a_.loc[k, "value"])
             per.append(b)
-            reps.append({"seed": seed + i, "w_measured": w_r, "bias": b,
+            reps.append({"seed": seed + i, "w_measured": w_r, "w_fitted": w_fit, "bias": b,
                          "walls": o["walls"]})
         walls["fit_s"] = time.perf_counter() - t
         walls["total_s"] = time.perf_counter() - t_start
