@@ -106,7 +106,7 @@ def test_video_frame_count_and_csv_noise(sol):
 
 
 def test_committed_files_are_small():
-    # 11.6 MB of videos + 2.7 MB of surrogate nodes (200 curves: the fits, their regions and
+    # 11.6 MB of videos + 2.5 MB of surrogate nodes (183 curves: the fits, their regions and
     # the closure replicas' fits) in session 3
     total = sum(p.stat().st_size for p in DATA.rglob("*") if p.is_file())
     assert total < 16e6, f"data/ holds {total / 1e6:.1f} MB"
