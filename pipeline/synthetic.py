@@ -234,8 +234,11 @@ def smooth_polyline(p: np.ndarray, factor: int) -> np.ndarray:
         return p
     s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
     cs = CubicSpline(s, p, axis=0)
-    fine = np.concatenate([np.linspace(a, b, int(factor), endpoint=False)
-                           for a, b in zip(s[:-1], s[1:], strict=True)] + [s[-1:]])
+    # linspace(a, b, factor, endpoint=False) per segment, all at once (numpy's own formula:
+    # arange * step + start, so the points are the same to the bit)
+    step = np.diff(s) / int(factor)
+    fine = np.concatenate([(np.arange(int(factor))[None, :] * step[:, None]
+                            + s[:-1, None]).ravel(), s[-1:]])
     out = cs(fine)
     out[0], out[-1] = p[0], p[-1]
     return out

@@ -194,3 +194,19 @@ def test_background_image_replaces_the_random_field():
         np.testing.assert_allclose(f[0][sl] / 255.0, bg[sl], atol=0.5 / 255 + 1e-6)
     with pytest.raises(ValueError, match="background_image"):
         _scene(background_image=np.zeros((10, 10)))
+
+
+def test_smooth_polyline_samples_each_segment_like_linspace():
+    """The vectorised sampling is numpy's linspace(a, b, factor, endpoint=False) per segment,
+    to the bit (the bundled videos were drawn with the per-segment loop)."""
+    from scipy.interpolate import CubicSpline
+
+    t = np.linspace(0, 2, 23)
+    p = np.c_[np.cos(t), np.sin(t)] * 3.7
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p, axis=0).T))])
+    for f in (2, 4, 7):
+        fine = np.concatenate([np.linspace(a, b, f, endpoint=False)
+                               for a, b in zip(s[:-1], s[1:], strict=True)] + [s[-1:]])
+        ref = CubicSpline(s, p, axis=0)(fine)
+        ref[0], ref[-1] = p[0], p[-1]
+        assert np.array_equal(sy.smooth_polyline(p, f), ref)
