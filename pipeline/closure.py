@@ -64,8 +64,10 @@ MAX_PRE_FRAMES = 30
 MATCH_ROUNDS = 6
 #: frames at the end of the run (plateau) on which the look is measured and matched
 MATCH_FRAMES = 4
-#: replicas (noise seeds) per closure test: the bias is their mean
-N_REPLICAS = 4
+#: replicas (noise seeds) per closure test: the bias is their mean. Their scatter is known to
+#: 1/sqrt(2 (n - 1)): +-32 % with 6 (with 4, +-41 %: on the bundled BLG video 4 replicas gave a
+#: lambda scatter of 0.9 %, 12 others 2.6 %)
+N_REPLICAS = 6
 #: time stepping of the replica's simulation: its truth must be exact well below stage one's
 #: errors (at 1e-4 a curve carries ~0.01 px of numerical noise)
 REPLICA_RTOL = 1e-6

@@ -28,8 +28,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="simulation cache (default .foamt1-cache; 'none' to disable)")
     parser.add_argument("--no-conf", action="store_true",
                         help="skip the confidence regions (faster)")
-    parser.add_argument("--closure", type=int, default=4, metavar="N",
-                        help="closure-test replicas per video (default 4; 0 = off)")
+    parser.add_argument("--closure", type=int, default=None, metavar="N",
+                        help="closure-test replicas per video (default: foamt1 table1's, "
+                        "6; 0 = off)")
 
 
 #: Page titles by the folder name under OUTDIR (others get their folder name).
@@ -86,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
     p = argparse.ArgumentParser()
     table1.configure(p)
     argv = ["-o", str(outdir / "table1"), "--cache-dir", str(args.cache_dir),
-            "--closure", str(getattr(args, "closure", table1.CLOSURE_DEFAULT))]
+            "--closure", str(table1.CLOSURE_DEFAULT if getattr(args, "closure", None) is None
+                             else args.closure)]
     if args.data:
         argv += ["--data", str(args.data)]
     if args.no_conf:

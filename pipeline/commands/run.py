@@ -17,7 +17,7 @@ from __future__ import annotations
 import argparse
 
 #: default number of closure-test replicas for video input (see pipeline.closure)
-CLOSURE_DEFAULT = 4
+CLOSURE_DEFAULT = 6
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

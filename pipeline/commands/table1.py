@@ -25,7 +25,7 @@ import json
 from pathlib import Path
 
 #: closure-test replicas per video by default (pipeline.closure)
-CLOSURE_DEFAULT = 4
+CLOSURE_DEFAULT = 6
 
 #: Solution -> sub-folder of the data directory.
 FOLDERS = {"SDS": "sds", "BLG": "blg"}
@@ -54,7 +54,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--region-n", type=int, default=7, help="profile grid points per axis")
     parser.add_argument("--closure", type=int, default=CLOSURE_DEFAULT, metavar="N",
                         help="closure test with N SYNTHETIC replicas of each video run for the "
-                        "systematic error (default 4; 0 = off: statistical errors only)")
+                        "systematic error (default %(default)s; 0 = off: statistical errors only)")
     parser.add_argument("--cache-dir", default=".foamt1-cache",
                         help="simulation cache (default .foamt1-cache; 'none' to disable)")
 

@@ -51,7 +51,10 @@ def test_demo_writes_link_page_after_table1(tmp_path, monkeypatch):
     assert calls[0].outdir == str(tmp_path / "out" / "table1")
     assert calls[0].input_kind == "video" and calls[0].solutions == "SDS,BLG"
     # every other option at table1's own default: the closure test runs in the demo
-    assert calls[0].closure == 4 and calls[0].method == "joint" and calls[0].region_n == 7
+    from pipeline.commands.table1 import CLOSURE_DEFAULT
+
+    assert calls[0].closure == CLOSURE_DEFAULT
+    assert calls[0].method == "joint" and calls[0].region_n == 7
     md = (tmp_path / "out" / "index.md").read_text()
     assert "SYNTHETIC" in md
     assert "(table1/index.html)" in md and "(identifiability/index.html)" in md
