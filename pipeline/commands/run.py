@@ -10,6 +10,11 @@ INPUT is a CSV of l1(t) (see :mod:`pipeline.inputs`) or a video / folder of fram
 holds one report per input (``OUTDIR/<name>/``), a combined ``summary.csv`` / ``summary.md``
 and, with ``--global``, ``OUTDIR/global/``. One failed input is reported in the summary
 without stopping the others. OUTDIR is written atomically.
+
+For video input the fit is followed by a closure test (``--closure N``, default
+:data:`CLOSURE_DEFAULT`; :mod:`pipeline.closure`): N SYNTHETIC replicas of the run are
+rendered, extracted and fitted like it, and every reported quantity gets ``sys_err`` and
+``total_err`` beside lmfit's statistical ``stderr``.
 """
 
 from __future__ import annotations
