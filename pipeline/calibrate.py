@@ -31,7 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .detect import _nb_bilinear, _njit
+from .compiled import njit as _njit
+from .detect import _nb_bilinear
 from .errors import InputError
 
 PIN_NAMES = ("left-bottom", "left-top", "right-bottom", "right-top")

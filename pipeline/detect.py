@@ -37,6 +37,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .compiled import AVAILABLE as _HAVE_NUMBA
+from .compiled import njit as _njit
+
 LATERAL = ("left-bottom", "left-top", "right-bottom", "right-top")
 #: polynomial coefficients per film piece (up to cubic)
 NC = 4
@@ -639,21 +642,9 @@ def _border_anchors(r, thr, ex, margin):
 # same float32/float64 steps; only the summation order of some reductions differs, ~1e-15
 # relative). numpy pays 2-10 us per call on these ~10^4-sample arrays, which was most of the
 # per-frame time. Without numba the reference path runs (same results).
-try:
-    import numba as _numba
-except ImportError:  # pragma: no cover - numba is a dependency; the fallback is the reference
-    _numba = None
 
 #: use the compiled kernels when numba is importable (tests switch it off to compare)
-USE_COMPILED = _numba is not None
-
-
-def _njit(fn):
-    # nogil: the kernels touch no Python object, and the decoding thread needs the GIL
-    # between frames while the detector works
-    if _numba is None:
-        return fn
-    return _numba.njit(cache=True, nogil=True)(fn)
+USE_COMPILED = _HAVE_NUMBA
 
 
 @_njit

@@ -38,6 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .compiled import AVAILABLE as _HAVE_NUMBA
+from .compiled import njit as _njit
+
 #: Truth-table columns (one row per frame) and their meaning.
 TRUTH_COLUMNS: dict[str, str] = {
     "frame": "frame index (0-based)",
@@ -295,19 +298,9 @@ def _vignette(width: int, height: int, amount: float) -> np.ndarray:
 # The distance field is most of a frame's rendering time (one small numpy call per segment
 # piece): compiled with numba it does exactly the same arithmetic (float64, the minimum kept in
 # float32) per sub-sample; the numpy code stays as the reference (tests compare the two).
-try:
-    import numba as _numba
-except ImportError:  # pragma: no cover - numba is a dependency; the reference runs without it
-    _numba = None
 
 #: use the compiled distance kernel when numba is importable (tests switch it off to compare)
-USE_COMPILED = _numba is not None
-
-
-def _njit(fn):
-    if _numba is None:
-        return fn
-    return _numba.njit(cache=True, nogil=True)(fn)
+USE_COMPILED = _HAVE_NUMBA
 
 
 @_njit

@@ -121,7 +121,7 @@ def test_compiled_pin_refinement_equals_reference(look, monkeypatch):
     round-off), from the true centre and from 2 px off it."""
     from pipeline import detect as de
 
-    if de._numba is None:
+    if not de._HAVE_NUMBA:
         pytest.skip("numba not installed: only the reference path exists")
     img, meta = _frame(look, width_px=480, noise=0.005)
     truth = np.array(meta["pins_px"])

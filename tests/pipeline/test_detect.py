@@ -280,7 +280,7 @@ def reference_path(monkeypatch):
 def test_compiled_kernels_equal_reference(reference_path):
     """The numba kernels (row analysis + fits, grid, trimming, vertex solve, ridge tracing,
     first meeting of traces) give the numpy reference's numbers to round-off."""
-    if de._numba is None:
+    if not de._HAVE_NUMBA:
         pytest.skip("numba not installed: only the reference path exists")
     truth, fr, c, app = _setup(sy.demo_shapes(bow=0.1), [0.05, 0.06], width_px=480,
                                noise=0.01)

@@ -189,7 +189,7 @@ def test_compiled_and_reference_tables_agree(video, monkeypatch):
     polynomial degree may flip on a frame): within 0.02 px."""
     from pipeline import detect as de
 
-    if de._numba is None:
+    if not de._HAVE_NUMBA:
         pytest.skip("numba not installed: only the reference path exists")
     path, _ = video
     monkeypatch.setattr(de, "USE_COMPILED", True)
