@@ -128,7 +128,7 @@ class Closure:
         return math.sqrt(float(v) ** 2 + extra)
 
     def to_dict(self) -> dict:
-        return {"method": "closure test on a SYNTHETIC replica of the run",
+        return {"method": "closure test on SYNTHETIC replicas of the run",
                 "success": self.success, "message": self.message,
                 "bias": dict(self.bias), "truth": dict(self.truth),
                 "fitted": dict(self.fitted), "look": dict(self.look),
@@ -173,8 +173,8 @@ def pixel_noise(frame: np.ndarray) -> float:
 
 def _grey_levels(frame: np.ndarray, cal) -> tuple[float, float]:
     """(background, pin) grey levels of a frame, 0..1 (pin: NaN if no pins are known)."""
-    f = np.asarray(frame, np.float32)
-    scale = 255.0 if frame.dtype == np.uint8 else float(max(f.max(), 1.0))
+    f = _as_u8(frame).astype(np.float32)
+    scale = 255.0
     bg = float(np.median(f)) / scale
     pin = math.nan
     if cal is not None and cal.has_pins and math.isfinite(cal.pin_radius_px):
@@ -195,12 +195,9 @@ def background_field(frame: np.ndarray, film_width_px: float) -> np.ndarray:
     several film widths across, then smoothed (the noise averaged out)."""
     import cv2
 
-    f = np.asarray(frame)
-    scale = 255.0 if f.dtype == np.uint8 else float(max(np.max(f), 1.0))
     k = int(2 * math.ceil(2.0 * max(float(film_width_px), 1.0)) + 1)
     k = max(min(k, 31), 5)
-    u8 = f if f.dtype == np.uint8 else np.clip(np.rint(f / scale * 255), 0, 255).astype(np.uint8)
-    med = cv2.medianBlur(u8, k).astype(np.float32)
+    med = cv2.medianBlur(_as_u8(frame), k).astype(np.float32)
     return cv2.GaussianBlur(med, (0, 0), 0.5 * k) / 255.0
 
 
@@ -306,9 +303,12 @@ def _measure_frames(frames: list[np.ndarray], cal) -> dict:
     return out
 
 
-def _match_look(target: dict, bg: float, pin: float, pin_r_d1: float, render, work: Path,
-                codec: str) -> tuple[Any, list]:
-    """Look whose replica frame measures like the run's frame (width, amplitude, noise)."""
+def _match_look(target: dict, bg: float, pin: float, pin_r_d1: float, render, cal,
+                work: Path, codec: str) -> tuple[Any, list]:
+    """Look whose replica frames measure like the run's (width, amplitude, noise).
+
+    ``render(look, path, codec)`` draws a short replica clip and returns its last frames;
+    ``cal`` is the run's calibration (the replica shares its camera)."""
     from .synthetic import LOOKS, Look
 
     base = LOOKS["backlit" if target["dark_films"] else "reflected"]
@@ -328,7 +328,7 @@ def _match_look(target: dict, bg: float, pin: float, pin_r_d1: float, render, wo
                     pin_radius_d1=pin_r_d1 if math.isfinite(pin_r_d1) else base.pin_radius_d1,
                     pin_level=pin if math.isfinite(pin) else base.pin_level,
                     noise=noise, blur=0.0, vignette=0.0)
-        frames, cal = render(look, work / f"match{k}{_EXT[codec]}", codec)
+        frames = render(look, work / f"match{k}{_EXT[codec]}", codec)
         got = _measure_frames(frames, cal)
         history.append({"round": k, "film_width_px": width, "film_level": level,
                         "noise": noise, "measured": got})
@@ -535,9 +535,9 @@ def closure_test(result, table, meta: dict, *, source, fit_options: dict, workdi
         def render_clip(look, path, codec_):
             render_experiment(shapes[k_end:], times[k_end:] - times[k_end] + 0.5 / fps,
                               path=path, codec=codec_, look=look, seed=seed - 1, **common)
-            return _read_last(path, fps, MATCH_FRAMES), cal
+            return _read_last(path, fps, MATCH_FRAMES)
 
-        look, history = _match_look(target, bg, pin, pin_r_d1, render_clip, work, codec)
+        look, history = _match_look(target, bg, pin, pin_r_d1, render_clip, cal, work, codec)
         walls["match_look_s"] = time.perf_counter() - t
 
         t = time.perf_counter()

@@ -173,9 +173,9 @@ def test_match_look_recovers_a_known_look(tmp_path):
     def render(look, path, codec):
         sy.render_experiment(shapes, times, path=path, codec=codec, look=look, seed=9,
                              width_px=320, homography=H, px_per_d1=truth.attrs["px_per_d1"])
-        return cl._read_last(path, 100.0, 3), cal
+        return cl._read_last(path, 100.0, 3)
 
-    look, hist = cl._match_look(target, bg, pin, 0.05, render, tmp_path, "png-folder")
+    look, hist = cl._match_look(target, bg, pin, 0.05, render, cal, tmp_path, "png-folder")
     assert look.dark_films
     assert look.film_width_px == pytest.approx(3.0, abs=0.3)
     assert look.film_level == pytest.approx(sy.LOOKS["backlit"].film_level, rel=0.1)
