@@ -13,6 +13,7 @@ dtype uint8 or uint16 as stored.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import queue
@@ -73,6 +74,129 @@ def _open_capture(path: Path):
     return cap
 
 
+#: grey-level maps of a decoded luma plane Y onto the 0-255 grey of ``cvtColor(BGR)``:
+#: "full" (JPEG / full-range video: grey = Y) and "limited" (studio range 16-235:
+#: grey = (Y - 16) * 255 / 219, rounded and clipped)
+LUMA_MAPS = ("full", "limited")
+_LIM_SCALE = 255.0 / 219.0
+#: the luma plane is used when, on the first frame, the better map is within these grey
+#: levels of the BGR -> grey conversion: mean |difference|, and 99th percentile (colour
+#: footage: clipped saturated colours may differ more in a few pixels)
+LUMA_MEAN_TOL, LUMA_P99_TOL = 2.5, 3.0
+
+
+def _map_luma(y: np.ndarray, how: str) -> np.ndarray:
+    import cv2
+
+    if how == "full":
+        return np.ascontiguousarray(y)
+    # saturate(round(Y * 255/219 - 16 * 255/219)) in one pass (~50 us for 640x480)
+    return cv2.addWeighted(y, _LIM_SCALE, y, 0.0, -16.0 * _LIM_SCALE)
+
+
+_ONCE_WARNING_SEEN = False
+
+
+@contextlib.contextmanager
+def _quiet_once():
+    """The first time in a process, run the block with the C-level stderr (fd 2) sent to
+    /dev/null.
+
+    OpenCV's FFmpeg backend warns once per process, with a decoded frame, that the picture
+    format "will be treated as 8UC1" when BGR conversion is off: that is the luma plane
+    :func:`_luma_capture` wants (and checks). The warning is a once-only message that a lower
+    log level does not consume (it would come with a later frame, in the middle of a
+    progress bar), so it is let through once, into /dev/null. Anything else written to stderr
+    during these two frame reads is lost as well; it happens once per process.
+    """
+    global _ONCE_WARNING_SEEN
+    if _ONCE_WARNING_SEEN:
+        yield
+        return
+    import sys
+
+    saved = None
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 2)
+        os.close(null)
+    except (OSError, ValueError, AttributeError):  # no fd 2: nothing to silence
+        if saved is not None:
+            os.close(saved)
+        saved = None
+    try:
+        yield
+    finally:
+        if saved is not None:
+            os.dup2(saved, 2)
+            os.close(saved)
+        _ONCE_WARNING_SEEN = True
+
+
+def _luma_capture(path: Path, grey0: np.ndarray):
+    """A capture returning the decoder's luma plane, if it reproduces ``grey0`` (frame 0
+    decoded to BGR and converted to grey): ``(capture, frame 0, frame 1 or None, map)`` (the
+    capture positioned after frame 1) or None.
+
+    A video decoder produces Y (luma) and two chroma planes; ``cv2.VideoCapture`` converts
+    them to BGR (swscale) and grey is then computed back from BGR, two passes over every frame
+    that together cost more than decoding an mp4v frame. With ``CAP_PROP_CONVERT_RGB = 0``
+    OpenCV's FFmpeg backend returns the luma plane itself for planar YUV and grey formats,
+    which is the grey image (BT.601 luma, the weights ``cvtColor`` uses) up to the range map.
+    OpenCV marks this mode "use at your own risk" (formats other than planar YUV and grey come
+    back as something else), so it is taken only when frame 0 matches the BGR path within
+    :data:`LUMA_MEAN_TOL` / :data:`LUMA_P99_TOL` grey levels with one of :data:`LUMA_MAPS`.
+    """
+    import cv2
+
+    prop = getattr(cv2, "CAP_PROP_CONVERT_RGB", None)
+    nth = getattr(cv2, "CAP_PROP_N_THREADS", None)
+    if prop is None or nth is None or grey0.dtype != np.uint8:
+        return None
+    log = getattr(getattr(cv2, "utils", None), "logging", None)
+    level = log.getLogLevel() if log is not None else None
+    cap = None
+    ok = ok1 = False
+    y = y1 = None
+    try:
+        if log is not None:  # OpenCV warns when a capture is opened in this mode
+            log.setLogLevel(log.LOG_LEVEL_ERROR)
+        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [nth, decode_threads(), prop, 0])
+    except (cv2.error, TypeError):
+        cap = None
+    finally:
+        if log is not None:
+            log.setLogLevel(level)
+    if cap is None or not cap.isOpened():
+        return None
+    with _quiet_once():
+        ok, y = cap.read()
+        ok1, y1 = cap.read() if ok else (False, None)
+    if (not ok or y is None or y.ndim != 2 or y.dtype != np.uint8
+            or y.shape != grey0.shape):
+        if cap is not None:
+            cap.release()
+        return None
+    grey0 = np.ascontiguousarray(grey0)
+    best = None
+    for how in LUMA_MAPS:
+        m = _map_luma(y, how)
+        d = cv2.absdiff(m, grey0)
+        mean_d = float(cv2.mean(d)[0])
+        if best is None or mean_d < best[1]:
+            best = (how, mean_d, m, d)
+    how, mean_d, m, d = best
+    # (99th percentile <= tol: at most 1 % of the pixels farther than tol)
+    if (mean_d > LUMA_MEAN_TOL
+            or np.count_nonzero(d > LUMA_P99_TOL) > 0.01 * d.size):
+        cap.release()
+        return None
+    ahead = _map_luma(y1, how) if ok1 and y1 is not None and y1.shape == y.shape else None
+    return cap, m, ahead, how
+
+
 class FrameSequence(Sequence):
     """Base class: ``len``, ``seq[i]`` (an array), ``seq[a:b]``/``seq[[i, j]]`` (a lazy view),
     ``iter_frames()``, context manager.
@@ -90,6 +214,8 @@ class FrameSequence(Sequence):
         (truncated or corrupt); None while everything read was fine.
     stop_reason : str
         Why reading stopped early (empty if it did not).
+    grey_source : str
+        How the grey frames were obtained (recorded in the extraction's sidecar).
     """
 
     path: Path
@@ -97,6 +223,7 @@ class FrameSequence(Sequence):
     frame_shape: tuple[int, int]
     stopped_at: int | None = None
     stop_reason: str = ""
+    grey_source: str = "frames as given"
 
     # -- subclass API
     def _n(self) -> int:
@@ -225,6 +352,7 @@ class FrameView(FrameSequence):
     def __init__(self, parent: FrameSequence, indices):
         self.parent, self.indices = parent, list(indices)
         self.path, self.fps, self.frame_shape = parent.path, parent.fps, parent.frame_shape
+        self.grey_source = parent.grey_source
 
     def _n(self) -> int:
         return len(self.indices)
@@ -257,10 +385,26 @@ class VideoFrames(FrameSequence):
     fps : float, optional
         Override the container's frame rate (1/s) — high-speed cameras often store a playback
         rate, not the recording rate.
+    grey : {"auto", "bgr"}
+        How frames become grey. "auto": the decoder's luma plane when it reproduces the BGR ->
+        grey conversion on frame 0 (planar YUV and grey codecs: mp4v, MJPG, XVID, raw I420 /
+        Y800 ...; see :func:`_luma_capture`), else as "bgr": OpenCV's BGR frame converted with
+        ``cv2.cvtColor``. The two differ by 1-2 grey levels (rounding of the range map); the
+        luma plane saves the YUV -> BGR -> grey passes (mp4v 640x480: 0.38 -> 0.21 ms of CPU
+        per frame). :attr:`grey_source` says which was used.
+
+    Attributes
+    ----------
+    grey_source : str
+        "luma plane (full range)", "luma plane (limited range, scaled to 0-255)" or
+        "BGR -> grey (cv2.cvtColor)".
     """
 
-    def __init__(self, path, fps: float | None = None):
+    def __init__(self, path, fps: float | None = None, grey: str = "auto"):
         import cv2
+
+        if grey not in ("auto", "bgr"):
+            raise ValueError(f"grey must be 'auto' or 'bgr', not {grey!r}")
 
         self.path = Path(path)
         if not self.path.exists():
@@ -279,13 +423,23 @@ class VideoFrames(FrameSequence):
             raise InputError("no frame could be decoded (empty, truncated or not a video)",
                              where=str(self.path), fix="check the file plays in a video player")
         self._first = _to_grey(first)
+        self._luma = None
+        self._pos = 1  # next frame _read returns
+        self._ahead = None  # frame _pos, already read from the capture (or None)
+        self.grey_source = "BGR -> grey (cv2.cvtColor)"
+        if grey == "auto":
+            hit = _luma_capture(self.path, self._first)
+            if hit is not None:
+                self._cap.release()
+                self._cap, self._first, self._ahead, self._luma = hit
+                self.grey_source = ("luma plane (full range)" if self._luma == "full" else
+                                    "luma plane (limited range, scaled to 0-255)")
         self.frame_shape = self._first.shape[:2]
         n = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         self._n_frames = max(n, 1)
         cfps = float(self._cap.get(cv2.CAP_PROP_FPS) or 0.0)
         self.container_fps = cfps if math.isfinite(cfps) and cfps > 0 else None
         self.fps = float(fps) if fps is not None else self.container_fps
-        self._pos = 1  # next frame the capture will return
         self._lock = threading.Lock()
 
     def _n(self) -> int:
@@ -297,11 +451,17 @@ class VideoFrames(FrameSequence):
         if i != self._pos:
             self._cap.set(cv2.CAP_PROP_POS_FRAMES, float(i))
             self._pos = i
+            self._ahead = None
 
     def _read(self) -> np.ndarray | None:
-        ok, img = self._cap.read()
         self._pos += 1
-        return _to_grey(img) if ok and img is not None else None
+        if self._ahead is not None:
+            img, self._ahead = self._ahead, None
+            return img
+        ok, img = self._cap.read()
+        if not ok or img is None:
+            return None
+        return _to_grey(img) if self._luma is None else _map_luma(img, self._luma)
 
     def _get(self, i: int) -> np.ndarray:
         if i == 0:
@@ -362,6 +522,7 @@ class ImageFolderFrames(FrameSequence):
             return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)]
 
         self.files = sorted(files, key=key)
+        self.grey_source = "image files (colour converted with cv2.cvtColor)"
         self.fps = float(fps) if fps is not None else None
         first = self._load(0)
         if first is None:
@@ -422,7 +583,7 @@ class ArrayFrames(FrameSequence):
         return self._arr[i]
 
 
-def open_frames(path, fps: float | None = None) -> FrameSequence:
+def open_frames(path, fps: float | None = None, grey: str = "auto") -> FrameSequence:
     """Open a video file or a folder of frames.
 
     Parameters
@@ -431,6 +592,9 @@ def open_frames(path, fps: float | None = None) -> FrameSequence:
         Video file (.avi, .mp4, .mov, ... anything OpenCV decodes) or a folder of image frames.
     fps : float, optional
         Frame rate (1/s). Required for frame folders; overrides the container's rate for videos.
+    grey : {"auto", "bgr"}
+        Videos: grey from the decoder's luma plane where it is exact ("auto"), or always from
+        OpenCV's BGR frame (see :class:`VideoFrames`). Ignored for frame folders.
 
     Raises
     ------
@@ -446,4 +610,4 @@ def open_frames(path, fps: float | None = None) -> FrameSequence:
     if p.suffix.lower() in IMAGE_SUFFIXES:
         raise InputError("a single image, not a video", where=str(p),
                          fix="pass the folder that holds all the frames")
-    return VideoFrames(p, fps=fps)
+    return VideoFrames(p, fps=fps, grey=grey)

@@ -168,10 +168,122 @@ def test_video_decoded_with_fewer_threads_gives_the_same_frames(tmp_path, monkey
         plain.append(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
     cap.release()
     assert len(plain) == 30
-    with open_frames(p) as v:
+    with open_frames(p, grey="bgr") as v:
         assert v._cap.get(cv2.CAP_PROP_N_THREADS) == 1
         got = [f for _, f in v.iter_frames()]
         assert len(got) == 30
         for a, b in zip(got, plain, strict=True):
             np.testing.assert_array_equal(a, b)
         np.testing.assert_array_equal(v[29], plain[29])  # seek
+
+
+def _plain_grey(path):
+    cap = cv2.VideoCapture(str(path))
+    out = []
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        out.append(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
+    cap.release()
+    return out
+
+
+def _colour_video(path, codec, n=8, w=96, h=64):
+    """Colour gradients (saturated colours) with a moving grey bar."""
+    yy, xx = np.mgrid[0:h, 0:w]
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), 25.0, (w, h), True)
+    assert vw.isOpened(), codec
+    for i in range(n):
+        img = np.dstack([xx * 255 // w, yy * 255 // h, (xx + yy + 9 * i) % 256]).astype(np.uint8)
+        img[:, 4 * i:4 * i + 3] = 200
+        vw.write(img)
+    vw.release()
+
+
+@pytest.mark.parametrize("codec, ext, how", [("mp4v", ".mp4", "limited"),
+                                             ("XVID", ".avi", "limited"),
+                                             ("MJPG", ".avi", "full")])
+@pytest.mark.parametrize("colour", [False, True])
+def test_luma_plane_matches_the_bgr_grey_and_is_used(tmp_path, codec, ext, how, colour):
+    """Planar-YUV codecs: frames are the decoder's luma plane with the right range map, in
+    iteration and random access. Grey footage: closer to the grey levels that were encoded
+    than OpenCV's BGR frame converted to grey (which is biased 1-3 levels low); colour
+    footage: within 3 grey levels of the BGR path in 99 % of the pixels."""
+    from pipeline import frames as fm
+
+    p = tmp_path / f"v{ext}"
+    if colour:
+        _colour_video(p, codec)
+    else:
+        src = _write_video(p, n=12, w=98, h=66, codec=codec)  # width not a multiple of 32
+    plain = _plain_grey(p)
+    with open_frames(p) as v:
+        assert v._luma == how
+        assert v.grey_source.startswith("luma plane")
+        got = [f for _, f in v.iter_frames()]
+        assert len(got) == len(plain)
+        for a, b in zip(got, plain, strict=True):
+            assert a.dtype == np.uint8 and a.shape == b.shape
+            d = np.abs(a.astype(int) - b)
+            assert np.percentile(d, 99) <= 3 and d.mean() <= 2.5
+        if not colour:
+            err_luma = np.mean([np.abs(a.astype(int) - s).mean()
+                                for a, s in zip(got, src, strict=True)])
+            err_bgr = np.mean([np.abs(b.astype(int) - s).mean()
+                               for b, s in zip(plain, src, strict=True)])
+            assert err_luma < 0.6 and err_luma < 0.5 * err_bgr
+        # the exact luma plane, mapped (not an approximation of it)
+        cap = cv2.VideoCapture(str(p), cv2.CAP_FFMPEG, [cv2.CAP_PROP_CONVERT_RGB, 0])
+        ok, y = cap.read()
+        cap.release()
+        np.testing.assert_array_equal(got[0], fm._map_luma(y, how))
+        for i in (len(got) - 1, 1, 0, 3, 2):  # seeks, including back to the pushed-back frame 1
+            np.testing.assert_array_equal(v[i], got[i])
+        np.testing.assert_array_equal(np.stack([f for _, f in v.iter_frames(2, 5)]),
+                                      np.stack(got[2:5]))
+
+
+def test_limited_range_map_is_the_standard_one():
+    from pipeline import frames as fm
+
+    y = np.arange(256, dtype=np.uint8).reshape(16, 16)
+    want = np.clip(np.round((np.arange(256) - 16) * 255 / 219), 0, 255).reshape(16, 16)
+    np.testing.assert_array_equal(fm._map_luma(y, "limited"), want)
+    np.testing.assert_array_equal(fm._map_luma(y, "full"), y)
+
+
+@pytest.mark.parametrize("codec", ["FFV1", "HFYU", "PNG "])
+def test_codecs_without_a_luma_plane_fall_back_to_bgr(tmp_path, codec):
+    """Lossless RGB codecs: what OpenCV returns without BGR conversion is not the grey image;
+    the check on frame 0 rejects it and frames are exactly cvtColor's."""
+    p = tmp_path / "v.avi"
+    _colour_video(p, codec)
+    plain = _plain_grey(p)
+    with open_frames(p) as v:
+        assert v._luma is None and v.grey_source.startswith("BGR")
+        got = [f for _, f in v.iter_frames()]
+    assert len(got) == len(plain)
+    for a, b in zip(got, plain, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_luma_capture_prints_no_opencv_warning(tmp_path):
+    """OpenCV warns ("use at your own risk", "treated as 8UC1") in this mode; none of it may
+    reach the user's terminal (a fresh process: one warning is once per process)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    p = tmp_path / "v.mp4"
+    _write_video(p, n=20, w=96, h=64, codec="mp4v")
+    root = Path(__file__).resolve().parents[2]
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); from pipeline.frames import "
+            "open_frames\nwith open_frames(sys.argv[2]) as v:\n"
+            "    assert v._luma == 'limited', v.grey_source\n"
+            "    n = sum(1 for _ in v.iter_frames()); v[5]; v[1]\nprint(n)")
+    out = subprocess.run([sys.executable, "-c", code, str(root), str(p)], capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "20"
+    assert "WARN" not in out.stderr and "risk" not in out.stderr, out.stderr
