@@ -131,6 +131,7 @@ def score(path: Path, res) -> dict:
         "t1_err_frames": int(res.t1.frame - meta["t1_frame"]),
         "t1_sub_err_frames": float(res.t1.time_frames - meta["t1_time_s"] * meta["fps"]),
         "w": float(res.meta["w"]),
+        "grey_source": res.meta.get("grey_source", ""),
     }
 
 
