@@ -70,7 +70,8 @@ class ExtractionResult:
 def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float = 0.04,
             t1_frame: int | None = None, progress: bool = False, fixed_side: str = "left",
             device_frame: str = "auto", start: int = 0, stop: int | None = None,
-            keep_detections: bool = True, opencv_threads: int | None = 1) -> ExtractionResult:
+            keep_detections: bool = True, opencv_threads: int | None = 1,
+            grey: str = "auto") -> ExtractionResult:
     r"""Extract l1(t) from a video or frame folder.
 
     Parameters
@@ -102,6 +103,10 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
         where OpenCV's thread pool costs more CPU time than it saves (measured ~0.9 ms per
         frame); decoding still runs in its own thread. None leaves OpenCV's setting alone.
         The setting is process-wide while it lasts.
+    grey : {"auto", "bgr"}
+        Video files: grey from the decoder's luma plane where a check on frame 0 shows it is
+        the grey image ("auto"), or always OpenCV's BGR frame converted to grey ("bgr"); see
+        :class:`pipeline.frames.VideoFrames`. The sidecar's ``grey_source`` says which.
 
     Returns
     -------
@@ -121,14 +126,14 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
     try:
         return _extract(frames, calibration, fps=fps, d1_m=d1_m, t1_frame=t1_frame,
                         progress=progress, fixed_side=fixed_side, device_frame=device_frame,
-                        start=start, stop=stop, keep_detections=keep_detections)
+                        start=start, stop=stop, keep_detections=keep_detections, grey=grey)
     finally:
         if opencv_threads is not None:
             cv2.setNumThreads(cv_threads0)
 
 
 def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, device_frame,
-             start, stop, keep_detections) -> ExtractionResult:
+             start, stop, keep_detections, grey) -> ExtractionResult:
     from . import __version__
     from .calibrate import calibrate_frame, calibration_from_pins, track_pins
     from .detect import estimate_appearance
@@ -138,7 +143,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     own = False
     gen = probe = None
     if isinstance(frames, (str, Path)):
-        frames = open_frames(frames, fps=fps)
+        frames = open_frames(frames, fps=fps, grey=grey)
         own = True
     elif isinstance(frames, np.ndarray):
         frames = ArrayFrames(frames, fps=fps)

@@ -43,6 +43,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--device-frame", default="auto",
                         choices=["auto", "similarity", "homography"],
                         help="image -> device map from the pins (default auto)")
+    parser.add_argument("--grey", default="auto", choices=["auto", "bgr"],
+                        help="videos: grey from the decoder's luma plane when it checks out on "
+                        "frame 0 (auto, default; faster) or always from OpenCV's BGR frame")
     parser.add_argument("--overlay", default=None, metavar="PNG",
                         help="PNG strip of annotated frames (one input; several: per input "
                         "in the output folder)")
@@ -59,7 +62,7 @@ def _one(inp: Path, csv: Path, args, calibration, overlay: Path | None,
 
     res = extract(inp, calibration, fps=args.fps, d1_m=args.d1, t1_frame=args.t1_frame,
                   progress=not args.no_progress, fixed_side=args.fixed_side,
-                  device_frame=args.device_frame)
+                  device_frame=args.device_frame, grey=args.grey)
     res.write(csv)
     if overlay is not None:
         overlay_strip(inp, res, overlay, fps=args.fps)

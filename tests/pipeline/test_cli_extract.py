@@ -43,6 +43,14 @@ def test_single_input(videos, tmp_path, capsys):
     assert rc == 0
     df2 = pd.read_csv(tmp_path / "l1b.csv")
     np.testing.assert_allclose(df2.l1_m, df.l1_m, rtol=1e-3)
+    # grey from the luma plane (MJPG: full range) by default, --grey bgr forces OpenCV's BGR
+    assert meta["grey_source"] == "luma plane (full range)"
+    rc = main(["extract", str(a), "-o", str(tmp_path / "l1c.csv"), "--no-progress",
+               "--grey", "bgr"])
+    assert rc == 0
+    meta3 = json.loads((tmp_path / "l1c.json").read_text())
+    assert meta3["grey_source"].startswith("BGR")
+    np.testing.assert_allclose(pd.read_csv(tmp_path / "l1c.csv").l1_px, df.l1_px, atol=0.05)
 
 
 def test_batch_with_bad_files(videos, tmp_path, capsys):

@@ -276,3 +276,27 @@ def test_speed_work_leaves_the_bundled_tables_unchanged(name):
     for k, v in got.items():
         scale = float(f.max()) if k == "l1_f" else 1.0
         assert abs(float(v) - want[k]) < 1e-6 * n * scale, (k, float(v), want[k])
+
+
+def test_grey_from_the_luma_plane_or_bgr_gives_the_same_l1(tmp_path):
+    """mp4v (studio-range luma, rescaled): the luma path and the BGR path are both recorded in
+    the sidecar and measure the same l1 (both within the accuracy targets of the truth)."""
+    t = (np.arange(40) + 0.4) / FPS
+    path = tmp_path / "synthetic_demo.mp4"
+    truth = sy.render_experiment(sy.demo_shapes(tau_s=0.02), t, path=path, fps=FPS,
+                                 pre_t1_s=8 / FPS, width_px=320, codec="mp4v", seed=4)
+    a = extract(path, keep_detections=False)
+    b = extract(path, keep_detections=False, grey="bgr")
+    assert a.meta["grey_source"].startswith("luma plane (limited range")
+    assert b.meta["grey_source"].startswith("BGR")
+    assert a.t1.frame == b.t1.frame
+    ok = (a.table["ok"] & b.table["ok"]).to_numpy()
+    assert ok.sum() >= 35
+    d = (a.table["l1_px"] - b.table["l1_px"]).to_numpy()[ok]
+    assert np.sqrt(np.mean(d ** 2)) < 0.1
+    tr = truth.set_index("frame")["l1_px"]
+    for res in (a, b):
+        e = (res.table.set_index("frame")["l1_px"] - tr).dropna()
+        assert np.sqrt(np.mean(e ** 2)) < 0.3 and np.abs(e).max() < 1.5
+    with pytest.raises(ValueError, match="grey"):
+        extract(path, grey="luma")
