@@ -23,6 +23,19 @@ def _write_video(path, n=12, w=64, h=48, codec="MJPG"):
     return frames
 
 
+def _plain_grey(path):
+    """Every frame as plain ``cv2.VideoCapture`` decodes it, converted to grey."""
+    cap = cv2.VideoCapture(str(path))
+    out = []
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        out.append(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
+    cap.release()
+    return out
+
+
 def _bar(img):
     return int(np.argmax(img[2].astype(int))) // 4
 
@@ -159,14 +172,7 @@ def test_video_decoded_with_fewer_threads_gives_the_same_frames(tmp_path, monkey
     p = tmp_path / "v.mp4"
     _write_video(p, n=30, w=96, h=64, codec="mp4v")
     monkeypatch.setattr(fm, "decode_threads", lambda: 1)
-    cap = cv2.VideoCapture(str(p))
-    plain = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        plain.append(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
-    cap.release()
+    plain = _plain_grey(p)
     assert len(plain) == 30
     with open_frames(p, grey="bgr") as v:
         assert v._cap.get(cv2.CAP_PROP_N_THREADS) == 1
@@ -175,18 +181,6 @@ def test_video_decoded_with_fewer_threads_gives_the_same_frames(tmp_path, monkey
         for a, b in zip(got, plain, strict=True):
             np.testing.assert_array_equal(a, b)
         np.testing.assert_array_equal(v[29], plain[29])  # seek
-
-
-def _plain_grey(path):
-    cap = cv2.VideoCapture(str(path))
-    out = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        out.append(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
-    cap.release()
-    return out
 
 
 def _colour_video(path, codec, n=8, w=96, h=64):
