@@ -95,6 +95,8 @@ def _map_luma(y: np.ndarray, how: str) -> np.ndarray:
 
 
 _ONCE_WARNING_SEEN = False
+#: a frame that was read ahead and could not be decoded (reading stops there, as it would have)
+_NO_FRAME = object()
 
 
 @contextlib.contextmanager
@@ -137,8 +139,8 @@ def _quiet_once():
 
 def _luma_capture(path: Path, grey0: np.ndarray):
     """A capture returning the decoder's luma plane, if it reproduces ``grey0`` (frame 0
-    decoded to BGR and converted to grey): ``(capture, frame 0, frame 1 or None, map)`` (the
-    capture positioned after frame 1) or None.
+    decoded to BGR and converted to grey): ``(capture, frame 0, frame 1, map)`` (the capture
+    positioned after frame 1; frame 1 is :data:`_NO_FRAME` if it could not be read) or None.
 
     A video decoder produces Y (luma) and two chroma planes; ``cv2.VideoCapture`` converts
     them to BGR (swscale) and grey is then computed back from BGR, two passes over every frame
@@ -193,7 +195,8 @@ def _luma_capture(path: Path, grey0: np.ndarray):
             or np.count_nonzero(d > LUMA_P99_TOL) > 0.01 * d.size):
         cap.release()
         return None
-    ahead = _map_luma(y1, how) if ok1 and y1 is not None and y1.shape == y.shape else None
+    ahead = (_map_luma(y1, how) if ok1 and y1 is not None and y1.shape == y.shape
+             else _NO_FRAME)
     return cap, m, ahead, how
 
 
@@ -457,7 +460,7 @@ class VideoFrames(FrameSequence):
         self._pos += 1
         if self._ahead is not None:
             img, self._ahead = self._ahead, None
-            return img
+            return None if img is _NO_FRAME else img
         ok, img = self._cap.read()
         if not ok or img is None:
             return None

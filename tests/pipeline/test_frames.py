@@ -281,3 +281,20 @@ def test_luma_capture_prints_no_opencv_warning(tmp_path):
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "20"
     assert "WARN" not in out.stderr and "risk" not in out.stderr, out.stderr
+
+
+def test_frame_read_ahead_that_failed_stops_reading_there(tmp_path):
+    """The luma capture reads frame 1 while opening; if that read failed, reading stops at
+    frame 1 (as the BGR path would), instead of the next decodable frame being called 1."""
+    from pipeline import frames as fm
+
+    p = tmp_path / "v.mp4"
+    _write_video(p, n=6, w=96, h=64, codec="mp4v")
+    with open_frames(p) as v:
+        assert v._luma is not None and v._pos == 1 and v._ahead is not None
+        v._ahead = fm._NO_FRAME
+        got = [i for i, _ in v.iter_frames()]
+        assert got == [0] and v.stopped_at == 1
+        assert "frame 1" in v.stop_reason
+    with open_frames(p) as v:  # a single-frame view of it reads cleanly
+        assert [i for i, _ in v.iter_frames(0, 1)] == [0] and v.stopped_at is None
