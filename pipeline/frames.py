@@ -101,40 +101,44 @@ _NO_FRAME = object()
 
 @contextlib.contextmanager
 def _quiet_once():
-    """The first time in a process, run the block with the C-level stderr (fd 2) sent to
-    /dev/null.
+    """Run the block with the C-level stderr (fd 2) captured, until OpenCV's once-per-process
+    "treated as 8UC1" warning has been seen; whatever else was written is passed on.
 
     OpenCV's FFmpeg backend warns once per process, with a decoded frame, that the picture
     format "will be treated as 8UC1" when BGR conversion is off: that is the luma plane
-    :func:`_luma_capture` wants (and checks). The warning is a once-only message that a lower
-    log level does not consume (it would come with a later frame, in the middle of a
-    progress bar), so it is let through once, into /dev/null. Anything else written to stderr
-    during these two frame reads is lost as well; it happens once per process.
+    :func:`_luma_capture` wants (and checks). A lower log level does not consume a once-only
+    message (it would come with a later frame, in the middle of a progress bar), so it is let
+    through here and dropped. Formats OpenCV supports in this mode (grey) do not warn, so the
+    capture stays on until a format that does has been opened.
     """
     global _ONCE_WARNING_SEEN
     if _ONCE_WARNING_SEEN:
         yield
         return
     import sys
+    import tempfile
 
-    saved = None
     try:
         sys.stderr.flush()
         saved = os.dup(2)
-        null = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(null, 2)
-        os.close(null)
     except (OSError, ValueError, AttributeError):  # no fd 2: nothing to silence
-        if saved is not None:
-            os.close(saved)
-        saved = None
+        yield
+        return
+    tmp = tempfile.TemporaryFile()
     try:
+        os.dup2(tmp.fileno(), 2)
         yield
     finally:
-        if saved is not None:
-            os.dup2(saved, 2)
-            os.close(saved)
-        _ONCE_WARNING_SEEN = True
+        os.dup2(saved, 2)
+        os.close(saved)
+        tmp.seek(0)
+        lines = tmp.read().decode("utf-8", "replace").splitlines(keepends=True)
+        tmp.close()
+        kept = [ln for ln in lines if "treated as 8UC1" not in ln]
+        if len(kept) < len(lines):
+            _ONCE_WARNING_SEEN = True
+        if kept:
+            os.write(2, "".join(kept).encode())
 
 
 def _luma_capture(path: Path, grey0: np.ndarray):
@@ -160,7 +164,6 @@ def _luma_capture(path: Path, grey0: np.ndarray):
     log = getattr(getattr(cv2, "utils", None), "logging", None)
     level = log.getLogLevel() if log is not None else None
     cap = None
-    ok = ok1 = False
     y = y1 = None
     try:
         if log is not None:  # OpenCV warns when a capture is opened in this mode
@@ -173,13 +176,15 @@ def _luma_capture(path: Path, grey0: np.ndarray):
             log.setLogLevel(level)
     if cap is None or not cap.isOpened():
         return None
-    with _quiet_once():
-        ok, y = cap.read()
-        ok1, y1 = cap.read() if ok else (False, None)
+    try:
+        with _quiet_once():
+            ok, y = cap.read()
+            ok1, y1 = cap.read() if ok else (False, None)
+    except cv2.error:
+        ok = False
     if (not ok or y is None or y.ndim != 2 or y.dtype != np.uint8
             or y.shape != grey0.shape):
-        if cap is not None:
-            cap.release()
+        cap.release()
         return None
     grey0 = np.ascontiguousarray(grey0)
     best = None

@@ -271,16 +271,25 @@ def test_luma_capture_prints_no_opencv_warning(tmp_path):
 
     p = tmp_path / "v.mp4"
     _write_video(p, n=20, w=96, h=64, codec="mp4v")
+    g = tmp_path / "g.avi"  # raw grey (Y800): a format OpenCV does not warn about
+    vw = cv2.VideoWriter(str(g), cv2.VideoWriter_fourcc(*"Y800"), 25.0, (96, 64), False)
+    for i in range(3):
+        vw.write(np.full((64, 96), 40 * i, np.uint8))
+    vw.release()
     root = Path(__file__).resolve().parents[2]
     code = ("import sys; sys.path.insert(0, sys.argv[1]); from pipeline.frames import "
-            "open_frames\nwith open_frames(sys.argv[2]) as v:\n"
+            "open_frames\nwith open_frames(sys.argv[3]) as v:\n"
+            "    assert v._luma == 'full', v.grey_source\n"
+            "print('other output', file=sys.stderr, flush=True)\n"
+            "with open_frames(sys.argv[2]) as v:\n"
             "    assert v._luma == 'limited', v.grey_source\n"
             "    n = sum(1 for _ in v.iter_frames()); v[5]; v[1]\nprint(n)")
-    out = subprocess.run([sys.executable, "-c", code, str(root), str(p)], capture_output=True,
-                         text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-c", code, str(root), str(p), str(g)],
+                         capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "20"
     assert "WARN" not in out.stderr and "risk" not in out.stderr, out.stderr
+    assert "other output" in out.stderr
 
 
 def test_frame_read_ahead_that_failed_stops_reading_there(tmp_path):
