@@ -88,7 +88,7 @@ LUMA_MEAN_TOL, LUMA_P99_TOL = 2.5, 3.0
 def _map_luma(y: np.ndarray, how: str) -> np.ndarray:
     import cv2
 
-    if how == "full":
+    if how in ("full", "grey16"):
         return np.ascontiguousarray(y)
     # saturate(round(Y * 255/219 - 16 * 255/219)) in one pass (~50 us for 640x480)
     return cv2.addWeighted(y, _LIM_SCALE, y, 0.0, -16.0 * _LIM_SCALE)
@@ -161,6 +161,7 @@ def _luma_capture(path: Path, grey0: np.ndarray):
     nth = getattr(cv2, "CAP_PROP_N_THREADS", None)
     if prop is None or nth is None or grey0.dtype != np.uint8:
         return None
+    grey0 = np.ascontiguousarray(grey0)
     log = getattr(getattr(cv2, "utils", None), "logging", None)
     level = log.getLogLevel() if log is not None else None
     cap = None
@@ -182,19 +183,25 @@ def _luma_capture(path: Path, grey0: np.ndarray):
             ok1, y1 = cap.read() if ok else (False, None)
     except cv2.error:
         ok = False
-    if (not ok or y is None or y.ndim != 2 or y.dtype != np.uint8
+    if (not ok or y is None or y.ndim != 2 or y.dtype not in (np.uint8, np.uint16)
             or y.shape != grey0.shape):
         cap.release()
         return None
-    grey0 = np.ascontiguousarray(grey0)
-    best = None
-    for how in LUMA_MAPS:
-        m = _map_luma(y, how)
-        d = cv2.absdiff(m, grey0)
+    if y.dtype == np.uint16:
+        # 16-bit grey video (high-speed cameras): OpenCV's BGR path keeps 8 bits of it; the
+        # plane itself is kept as stored, checked on its 8-bit scale
+        how, m = "grey16", np.ascontiguousarray(y)
+        d = cv2.absdiff(cv2.convertScaleAbs(y, alpha=1.0 / 257.0), grey0)
         mean_d = float(cv2.mean(d)[0])
-        if best is None or mean_d < best[1]:
-            best = (how, mean_d, m, d)
-    how, mean_d, m, d = best
+    else:
+        best = None
+        for how in LUMA_MAPS:
+            m = _map_luma(y, how)
+            d = cv2.absdiff(m, grey0)
+            mean_d = float(cv2.mean(d)[0])
+            if best is None or mean_d < best[1]:
+                best = (how, mean_d, m, d)
+        how, mean_d, m, d = best
     # (99th percentile <= tol: at most 1 % of the pixels farther than tol)
     if (mean_d > LUMA_MEAN_TOL
             or np.count_nonzero(d > LUMA_P99_TOL) > 0.01 * d.size):
@@ -404,8 +411,9 @@ class VideoFrames(FrameSequence):
     Attributes
     ----------
     grey_source : str
-        "luma plane (full range)", "luma plane (limited range, scaled to 0-255)" or
-        "BGR -> grey (cv2.cvtColor)".
+        "luma plane (full range)", "luma plane (limited range, scaled to 0-255)", "16-bit
+        grey plane (as stored)" (e.g. FFV1 gray16le: frames are uint16, where the BGR path
+        would keep 8 bits) or "BGR -> grey (cv2.cvtColor)".
     """
 
     def __init__(self, path, fps: float | None = None, grey: str = "auto"):
@@ -440,8 +448,10 @@ class VideoFrames(FrameSequence):
             if hit is not None:
                 self._cap.release()
                 self._cap, self._first, self._ahead, self._luma = hit
-                self.grey_source = ("luma plane (full range)" if self._luma == "full" else
-                                    "luma plane (limited range, scaled to 0-255)")
+                self.grey_source = {
+                    "full": "luma plane (full range)",
+                    "limited": "luma plane (limited range, scaled to 0-255)",
+                    "grey16": "16-bit grey plane (as stored)"}[self._luma]
         self.frame_shape = self._first.shape[:2]
         n = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         self._n_frames = max(n, 1)
