@@ -302,26 +302,16 @@ def test_grey_from_the_luma_plane_or_bgr_gives_the_same_l1(tmp_path):
         extract(path, grey="luma")
 
 
-def test_16bit_grey_video_extracts_like_its_8bit_original(video, tmp_path):
+def test_16bit_grey_video_extracts_like_its_8bit_original(video, tmp_path, write_grey16):
     """The bundled-style SYNTHETIC video re-stored as 16-bit grey FFV1 (values x 257): read at
     16 bits, measured like the 8-bit original."""
-    import cv2
-
     from pipeline.frames import open_frames
 
     path, _ = video
     with open_frames(path) as v:
         frames8 = [f for _, f in v.iter_frames()]
     p16 = tmp_path / "synthetic_demo16.mkv"
-    params = [cv2.VIDEOWRITER_PROP_DEPTH, cv2.CV_16U, cv2.VIDEOWRITER_PROP_IS_COLOR, 0]
-    h, w = frames8[0].shape
-    vw = cv2.VideoWriter(str(p16), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"FFV1"), FPS,
-                         (w, h), params)
-    if not vw.isOpened():
-        pytest.skip("this OpenCV cannot write 16-bit FFV1")
-    for f in frames8:
-        vw.write(f.astype(np.uint16) * 257)
-    vw.release()
+    write_grey16(p16, [f.astype(np.uint16) * 257 for f in frames8], fps=FPS)
     a = extract(path, keep_detections=False)
     b = extract(p16, fps=FPS, keep_detections=False)
     assert b.meta["grey_source"].startswith("16-bit")

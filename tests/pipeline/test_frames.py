@@ -309,25 +309,13 @@ def test_frame_read_ahead_that_failed_stops_reading_there(tmp_path):
         assert [i for i, _ in v.iter_frames(0, 1)] == [0] and v.stopped_at is None
 
 
-def _write_grey16(path, frames, fps=25.0):
-    params = [cv2.VIDEOWRITER_PROP_DEPTH, cv2.CV_16U, cv2.VIDEOWRITER_PROP_IS_COLOR, 0]
-    h, w = frames[0].shape
-    vw = cv2.VideoWriter(str(path), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"FFV1"), fps,
-                         (w, h), params)
-    if not vw.isOpened():
-        pytest.skip("this OpenCV cannot write 16-bit FFV1")
-    for f in frames:
-        vw.write(f)
-    vw.release()
-
-
-def test_16bit_grey_video_keeps_its_depth(tmp_path):
+def test_16bit_grey_video_keeps_its_depth(tmp_path, write_grey16):
     """FFV1 gray16le (lossless, as high-speed cameras export): the frames are the 16-bit values
     written, exactly; OpenCV's BGR path would have kept 8 bits."""
     yy, xx = np.mgrid[0:48, 0:70]
     src = [((xx * 611 + yy * 97 + 1500 * i) % 65536).astype(np.uint16) for i in range(5)]
     p = tmp_path / "g16.mkv"
-    _write_grey16(p, src)
+    write_grey16(p, src)
     assert _plain_grey(p)[0].dtype == np.uint8
     with open_frames(p) as v:
         assert v._luma == "grey16" and v.grey_source.startswith("16-bit")
