@@ -1825,17 +1825,24 @@ def detect_frame(frame: np.ndarray, calibration, appearance: Appearance,
         from dataclasses import replace
 
         calibration = replace(calibration, pins_px=np.asarray(pins_px, float))
-    pr = _prior_from_detection(prior, before, app)
-    flags = []
-    if pr is None:
-        pr = _init_prior(frame, calibration, app, ex)
-        flags.append("traced")
+    det = None
+    if USE_COMPILED:
+        # a stable prediction: the same single narrow pass, compiled (pipeline.tracked)
+        from .tracked import tracked_pass
+
+        hit = tracked_pass(frame, calibration, app, prior, before, ex)
+        if hit is not None:
+            det, tol = hit
+    if det is None:
+        pr = _prior_from_detection(prior, before, app)
         if pr is None:
-            return Detection(phase="none", flags=("no_films",))
-    det = _refine(frame, calibration, app, pr, ex)
-    if "traced" in flags:
-        return _with_flags(det, flags)
-    if det.phase != "none" and not det.pred_err_px > pr.tol:
+            pr = _init_prior(frame, calibration, app, ex)
+            if pr is None:
+                return Detection(phase="none", flags=("no_films",))
+            return _with_flags(_refine(frame, calibration, app, pr, ex), ["traced"])
+        det = _refine(frame, calibration, app, pr, ex)
+        tol = pr.tol
+    if det.phase != "none" and not det.pred_err_px > tol:
         return det
     # tracking failed, or the films were found farther from the prediction than the search
     # band reaches (what was found may be a wrong piece): start again from the pins
@@ -2048,6 +2055,13 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
                 tang[k] = f.tangent_at(a)
                 curv[k] = f.coef[2]
     # outputs
+    return _finish(V, V_pred, cov, fits, central, phase, app, ex, h, w)
+
+
+def _finish(V, V_pred, cov, fits, central, phase, app, ex, h, w) -> Detection:
+    """The :class:`Detection` of a refinement: vertices ``V`` (px) with covariances ``cov``,
+    the four lateral fits and the central one, flags, centreline, l1, its error and the
+    prediction error against ``V_pred``; ``h``, ``w``: frame size (px)."""
     dv = (V - V_pred).tolist()
     perr = max(math.hypot(*dv[0]), math.hypot(*dv[1]))
     flags = []

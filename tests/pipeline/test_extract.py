@@ -320,3 +320,40 @@ def test_16bit_grey_video_extracts_like_its_8bit_original(video, tmp_path, write
     assert ok.sum() >= 25
     d = (a.table["l1_px"] - b.table["l1_px"]).to_numpy()[ok]
     assert np.abs(d).max() < 0.02
+
+
+@pytest.mark.parametrize("codec", ["MJPG", "mp4v"])
+def test_compiled_tracked_pass_gives_the_general_path_s_table(tmp_path, monkeypatch, codec):
+    """pipeline.tracked (the single narrow pass of a well-tracked frame, compiled) against
+    the general code on every frame of a SYNTHETIC video with moving pins, a pre-T1 phase and
+    the T1: same rows, flags, T1, vertices and l1 (to round-off), and the fast path actually
+    taken for most frames."""
+    from pipeline import detect as de
+    from pipeline import tracked as tr
+
+    if not de._HAVE_NUMBA:
+        pytest.skip("numba not installed: only the reference path exists")
+    t = (np.arange(60) + 0.4) / FPS
+    path = tmp_path / f"synthetic_tracked.{'mp4' if codec == 'mp4v' else 'avi'}"
+    sy.render_experiment(sy.demo_shapes(tau_s=0.03), t, path=path, fps=FPS,
+                         pre_t1_s=12 / FPS, width_px=360, rotation_deg=-2.0, codec=codec,
+                         seed=5)
+    calls = []
+    orig = tr.tracked_pass
+
+    def counted(*args, **kw):
+        out = orig(*args, **kw)
+        calls.append(out is not None)
+        return out
+
+    monkeypatch.setattr(tr, "tracked_pass", counted)
+    a = extract(path, keep_detections=False)
+    monkeypatch.setattr(tr, "tracked_pass", lambda *args, **kw: None)
+    b = extract(path, keep_detections=False)
+    assert sum(calls) >= 0.8 * len(a.table)
+    assert a.t1.frame == b.t1.frame and a.t1.time_frames == b.t1.time_frames
+    assert list(a.table["flags"]) == list(b.table["flags"])
+    cols = ["l1_px", "l1_arc_px", "xl_px", "yl_px", "xr_px", "yr_px", "l_old_px", "l1_m"]
+    np.testing.assert_array_equal(a.table[cols].to_numpy(), b.table[cols].to_numpy())
+    np.testing.assert_allclose(a.table["l1_err_px"], b.table["l1_err_px"], rtol=1e-12,
+                               equal_nan=True)
