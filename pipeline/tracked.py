@@ -42,6 +42,69 @@ for _a in _CEN_K.values():
 
 
 @_njit
+def _py_hypot(a, b):
+    """Python's ``math.hypot(a, b)`` bit for bit (CPython >= 3.10 ``vector_norm``: exact
+    squares and sums in double-double, one correction step). The C library's ``hypot``, which
+    compiled code would call, differs in the last bit for ~0.2 % of arguments, and the
+    general code computes these lengths with Python's."""
+    a = abs(a)
+    b = abs(b)
+    mx = max(a, b)
+    if math.isinf(mx):
+        return mx
+    if math.isnan(a) or math.isnan(b):
+        return math.nan
+    if mx == 0.0:
+        return mx
+    _, e = math.frexp(mx)
+    tiny = 1.0
+    if e < -1023:  # subnormal: ldexp(1, -e) would overflow; CPython rescales by DBL_MIN
+        tiny = 2.2250738585072014e-308
+        a, b, mx = a / tiny, b / tiny, mx / tiny
+        _, e = math.frexp(mx)
+    scale = math.ldexp(1.0, -e)
+    csum = 1.0
+    frac1 = 0.0
+    frac2 = 0.0
+    for x in (a * scale, b * scale):
+        hi = x * x  # x*x = hi + lo exactly (Dekker's product)
+        c = 134217729.0 * x
+        xh = c - (c - x)
+        xl = x - xh
+        lo = ((xh * xh - hi) + 2.0 * xh * xl) + xl * xl
+        s = csum + hi  # csum + hi = s + slo exactly (fast two-sum, |csum| >= |hi|)
+        slo = (csum - s) + hi
+        csum = s
+        frac1 += lo
+        frac2 += slo
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    y = -h
+    hi = y * h
+    c = 134217729.0 * y
+    yh = c - (c - y)
+    yl = y - yh
+    c = 134217729.0 * h
+    hh = c - (c - h)
+    hl = h - hh
+    lo = ((yh * hh - hi) + yh * hl + yl * hh) + yl * hl
+    s = csum + hi
+    slo = (csum - s) + hi
+    csum = s
+    frac1 += lo
+    frac2 += slo
+    x = csum - 1.0 + (frac1 + frac2)
+    h += x / (2.0 * h)
+    return tiny * (h / scale)
+
+
+@_njit
+def _dot2(ax, ay, bx, by):
+    """``numpy.dot`` of two 2-vectors (it rounds once per term differently from
+    ``ax * bx + ay * by``: a fused multiply-add)."""
+    return np.dot(np.array([ax, ay]), np.array([bx, by]))
+
+
+@_njit
 def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, pins, rp, hp,
               H, W, Bo, band):
     """Prediction (``_prior_from_detection``), windows (``_windows``), region of interest,
@@ -62,8 +125,8 @@ def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, pin
     if not post:
         d0 = PV[1, 0] - PV[0, 0]
         d1 = PV[1, 1] - PV[0, 1]
-        nd = math.hypot(d0, d1)
-        if nd == 0 or ((V[1, 0] - V[0, 0]) * d0 + (V[1, 1] - V[0, 1]) * d1) / nd < a_min:
+        nd = _py_hypot(d0, d1)
+        if nd == 0 or _dot2(V[1, 0] - V[0, 0], V[1, 1] - V[0, 1], d0, d1) / nd < a_min:
             return (1,) + dummy
     vidx = (0, 0, 1, 1) if post else (0, 1, 0, 1)
     T = np.empty((4, 2))
@@ -77,14 +140,14 @@ def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, pin
         a = dx * tx + dy * ty
         s = c1 + a * (2.0 * c2 + 3.0 * a * c3)
         ex_, ey_ = tx - s * ty, ty + s * tx
-        nn = math.hypot(ex_, ey_)
+        nn = _py_hypot(ex_, ey_)
         T[k, 0] = ex_ / nn
         T[k, 1] = ey_ / nn
         C[k] = c2
     move = 0.0
     if have_before:
-        move = max(math.hypot(PV[0, 0] - BV[0, 0], PV[0, 1] - BV[0, 1]),
-                   math.hypot(PV[1, 0] - BV[1, 0], PV[1, 1] - BV[1, 1]))
+        move = max(_py_hypot(PV[0, 0] - BV[0, 0], PV[0, 1] - BV[0, 1]),
+                   _py_hypot(PV[1, 0] - BV[1, 0], PV[1, 1] - BV[1, 1]))
     tol = max(2.0 * width + 2.0, 4.0) + 0.5 * move
     if not (math.isfinite(pred_err) and pred_err < 0.15 * (0.5 * width + 5.0)):
         return (2,) + dummy
@@ -93,7 +156,7 @@ def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, pin
     for k in range(4):
         j = vidx[k]
         if hp:
-            L = math.hypot(pins[k, 0] - V[j, 0], pins[k, 1] - V[j, 1])
+            L = _py_hypot(pins[k, 0] - V[j, 0], pins[k, 1] - V[j, 1])
             a_hi[k] = min(a_hi0, 0.6 * L, L - rp - w3 - 2.0)
         else:
             a_hi[k] = a_hi0
@@ -126,7 +189,7 @@ def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, pin
         par[k, 8], par[k, 9], par[k, 10] = a_min, a_hi[k], 1.0
         par[k, 11], par[k, 12], par[k, 13] = V[1 - j, 0], V[1 - j, 1], a_min
     dVx, dVy = V[1, 0] - V[0, 0], V[1, 1] - V[0, 1]
-    Lp = math.sqrt(dVx * dVx + dVy * dVy)
+    Lp = math.sqrt(_dot2(dVx, dVy, dVx, dVy))
     K = 4
     if Lp > 2 * a_min + 4.0:
         K = 5
@@ -193,7 +256,7 @@ def _nb_back(v, base, Bo, lo, hi, cen_k, j0, w0, w1, usable, thr, hw, A, bp, par
         ok2 = _solve_rows(packed, np.array([2, 3]), mx, my, out2)
     signed = math.nan
     if ok1 and ok2:
-        signed = (out2[0] - out1[0]) * exx + (out2[1] - out1[1]) * exy
+        signed = _dot2(out2[0] - out1[0], out2[1] - out1[1], exx, exy)
     new_post = (signed > 0) if math.isfinite(signed) else post
     if new_post != post:
         return 2, st, coef, cov, geo, packed, Vn, vcov
@@ -210,7 +273,7 @@ def _nb_back(v, base, Bo, lo, hi, cen_k, j0, w0, w1, usable, thr, hw, A, bp, par
         Vn[0, 0], Vn[0, 1], Vn[1, 0], Vn[1, 1] = out1[0], out1[1], out2[0], out2[1]
     has_central = K == 5 and st[4] != 0
     dx, dy = Vn[1, 0] - Vn[0, 0], Vn[1, 1] - Vn[0, 1]
-    Lc = math.sqrt(dx * dx + dy * dy)
+    Lc = math.sqrt(_dot2(dx, dy, dx, dy))
     if not has_central and Lc > 2 * a_min + 4.0:
         return 4, st, coef, cov, geo, packed, Vn, vcov
     for j in range(2):

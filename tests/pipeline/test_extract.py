@@ -353,7 +353,24 @@ def test_compiled_tracked_pass_gives_the_general_path_s_table(tmp_path, monkeypa
     assert sum(calls) >= 0.8 * len(a.table)
     assert a.t1.frame == b.t1.frame and a.t1.time_frames == b.t1.time_frames
     assert list(a.table["flags"]) == list(b.table["flags"])
-    cols = ["l1_px", "l1_arc_px", "xl_px", "yl_px", "xr_px", "yr_px", "l_old_px", "l1_m"]
+    cols = ["l1_px", "l1_arc_px", "l1_err_px", "xl_px", "yl_px", "xr_px", "yr_px",
+            "l_old_px", "l1_m"]
     np.testing.assert_array_equal(a.table[cols].to_numpy(), b.table[cols].to_numpy())
-    np.testing.assert_allclose(a.table["l1_err_px"], b.table["l1_err_px"], rtol=1e-12,
-                               equal_nan=True)
+
+
+def test_tracked_pass_lengths_are_python_s_bit_for_bit():
+    """The compiled pass reproduces Python's math.hypot and numpy's 2-vector dot exactly
+    (the C library's hypot and a plain a*b + c*d differ in the last bit now and then, which
+    a discrete choice downstream can amplify)."""
+    from pipeline import tracked as tr
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=20000) * rng.choice([1e-300, 1e-3, 1.0, 50.0, 1e3, 1e300], 20000)
+    b = rng.normal(size=20000) * rng.choice([1e-3, 1.0, 50.0, 1e3], 20000)
+    for x, y in list(zip(a.tolist(), b.tolist(), strict=True)) + [
+            (0.0, 0.0), (3.0, 4.0), (-0.0, 2.5), (1e308, 1e308), (5e-324, 0.0)]:
+        assert tr._py_hypot(x, y) == math.hypot(x, y), (x, y)
+    assert math.isinf(tr._py_hypot(math.inf, 1.0)) and math.isnan(tr._py_hypot(math.nan, 1.0))
+    v = rng.normal(size=(5000, 4))
+    for r in v:
+        assert tr._dot2(*r.tolist()) == float(r[:2] @ r[2:])
