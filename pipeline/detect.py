@@ -1158,7 +1158,7 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0, groups=N
         kk = min(2, (ng - 1) // 2)
         lo[rows] = np.minimum(np.maximum(ii - kk, 0), ng)
         hi[rows] = np.minimum(ii + kk + 1, ng)
-    hw = 0.5 * app.width_px + 1.5
+    hw = _centroid_hw(app)
     cen_k = np.array([bool(sp[6]) if len(sp) > 6 else bool(centred) for sp in specs])
     j0 = int(np.argmin(np.abs(Bo)))
     win = np.nonzero(np.abs(Bo) <= hw)[0]
@@ -1301,7 +1301,7 @@ def _fit_pieces_compiled(ridge, x0, y0, specs, live, grp, das, n_k, Bo, band, ap
     v = v.reshape(K, n_a, nb)
     v -= np.float32(app.base)
     lo, hi = _row_ranges(tuple(grp), tuple(n_k), n_a)
-    hw = 0.5 * app.width_px + 1.5
+    hw = _centroid_hw(app)
     cen_k = np.array([bool(sp[6]) if len(sp) > 6 else bool(centred) for sp in specs])
     j0, w0, w1 = _centre_window(float(band), float(hw))
     st = np.zeros(K, np.int64)
@@ -1659,9 +1659,9 @@ def _prior_from_detection(prior: Detection, before: Detection | None, app: Appea
     else:
         d = (prior.vertices - before.vertices).tolist()
         move = max(math.hypot(*d[0]), math.hypot(*d[1]))
-    tol = max(2.0 * app.width_px + 2.0, 4.0) + 0.5 * move
+    tol = _base_tol(app) + 0.5 * move
     stable = bool(math.isfinite(prior.pred_err_px)
-                  and prior.pred_err_px < 0.15 * (0.5 * app.width_px + 5.0))
+                  and prior.pred_err_px < 0.15 * _narrow_band(app))
     return _Prior(prior.phase, V, tang, curv, tol, stable)
 
 
@@ -1769,14 +1769,34 @@ def _init_prior(frame, cal, app, ex):
     return _Prior(phase, V, tang, np.zeros(4), max(4.0 * wg + 4.0, 8.0))
 
 
+def _reach(app) -> float:
+    """Outer end of a lateral piece's fit window before the pin cut (px from the vertex)."""
+    # longer pieces on noisy footage (more rows to average; the F-test adds the cubic term)
+    return app.a_min + (max(60.0, 22.0 * app.width_px) if app.pre_sigma > 0
+                        else max(40.0, 15.0 * app.width_px))
+
+
+def _centroid_hw(app) -> float:
+    """Half-width (px) of the window in which a row's film centre is found."""
+    return 0.5 * app.width_px + 1.5
+
+
+def _narrow_band(app) -> float:
+    """Half-width (px) of the search band of a tracked (narrow) pass."""
+    return 0.5 * app.width_px + 5.0
+
+
+def _base_tol(app) -> float:
+    """Search band half-width (px) of a tracked frame before the vertices' motion is added."""
+    return max(2.0 * app.width_px + 2.0, 4.0)
+
+
 def _windows(app, cal, has_pins):
     """Fit windows of one frame's pieces: ``win(k, v) -> (a_lo, a_hi)`` along lateral film
     ``k`` from its vertex ``v`` (px): from the junction core out to ~15 film widths, cut
     before the pin."""
     a_lo = app.a_min
-    # longer pieces on noisy footage (more rows to average; the F-test adds the cubic term)
-    a_hi0 = a_lo + (max(60.0, 22.0 * app.width_px) if app.pre_sigma > 0
-                    else max(40.0, 15.0 * app.width_px))
+    a_hi0 = _reach(app)
     if not has_pins:
         return lambda k, v: (a_lo, a_hi0)
     pins = cal.pins_px.tolist()
@@ -1969,7 +1989,7 @@ def _refine(frame, cal, app, pr: _Prior, ex) -> Detection:
         it += 1
         wide = schedule[it] == "wide"
         vidx = _POST_V if phase == "post" else _PRE_V
-        band = tol if wide else 0.5 * app.width_px + 5.0
+        band = tol if wide else _narrow_band(app)
         specs = []
         for k in range(4):
             # (views: V is not written while the pieces are fitted; a fit copies its origin)

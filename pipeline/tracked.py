@@ -24,18 +24,21 @@ from .compiled import njit as _njit
 from .detect import (
     NC,
     Detection,
+    _base_tol,
     _centre_window,
+    _centroid_hw,
     _finish,
+    _narrow_band,
     _nb_grid,
     _nb_pieces,
     _nb_solve_vertex,
     _new_fit,
     _offsets,
+    _reach,
     _row_ranges,
     ridge_image,
 )
 
-_VIDX = ((0, 1, 0, 1), (0, 0, 1, 1))  # vertex of each lateral film: [pre, post]
 _CEN_K = {4: np.ones(4, np.bool_), 5: np.array([True, True, True, True, False])}
 for _a in _CEN_K.values():
     _a.setflags(write=False)
@@ -105,8 +108,8 @@ def _dot2(ax, ay, bx, by):
 
 
 @_njit
-def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, pins, rp, hp,
-              H, W, Bo, band):
+def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, tol0,
+              stable_lim, pins, rp, hp, H, W, Bo, band):
     """Prediction (``_prior_from_detection``), windows (``_windows``), region of interest,
     piece specs and sampling grid (``_refine``'s first narrow pass, ``_fit_pieces``).
 
@@ -148,8 +151,8 @@ def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, pin
     if have_before:
         move = max(_py_hypot(PV[0, 0] - BV[0, 0], PV[0, 1] - BV[0, 1]),
                    _py_hypot(PV[1, 0] - BV[1, 0], PV[1, 1] - BV[1, 1]))
-    tol = max(2.0 * width + 2.0, 4.0) + 0.5 * move
-    if not (math.isfinite(pred_err) and pred_err < 0.15 * (0.5 * width + 5.0)):
+    tol = tol0 + 0.5 * move
+    if not (math.isfinite(pred_err) and pred_err < stable_lim):
         return (2,) + dummy
     w3 = 3.0 * width
     a_hi = np.empty(4)
@@ -305,17 +308,15 @@ def tracked_pass(frame, cal, app, prior, before, ex) -> tuple[Detection, float] 
     pins = cal.pins_px if hp else np.zeros((4, 2))
     rp = cal.pin_radius_px if hp and math.isfinite(cal.pin_radius_px) else 0.0
     a_min = app.a_min
-    a_hi0 = a_min + (max(60.0, 22.0 * app.width_px) if app.pre_sigma > 0
-                     else max(40.0, 15.0 * app.width_px))
-    band = 0.5 * app.width_px + 5.0
+    band = _narrow_band(app)
     Bo = _offsets(float(band))
     Ppk = np.stack([f.packed for f in br[:4]])
     h, w = frame.shape[:2]
     BV = before.vertices if have_before else prior.vertices
     (status, V, tol, roi, par, n_k, K, X, Y, A, bp, usable) = _nb_front(
         prior.vertices, BV, have_before, post, Ppk, float(prior.pred_err_px),
-        float(app.width_px), float(a_min), float(a_hi0), np.asarray(pins, float), float(rp),
-        hp, h, w, Bo, float(band))
+        float(app.width_px), float(a_min), float(_reach(app)), float(_base_tol(app)),
+        float(0.15 * band), np.asarray(pins, float), float(rp), hp, h, w, Bo, float(band))
     if status:
         return None
     x0, y0, x1, y1 = roi.tolist()
@@ -327,7 +328,7 @@ def tracked_pass(frame, cal, app, prior, before, ex) -> tuple[Detection, float] 
     v = v.reshape(K, n_a, len(Bo))
     grp = (0, 0, 0, 0, 1) if K == 5 else (0, 0, 0, 0)
     lo, hi = _row_ranges(grp, n_k, n_a)
-    hw = 0.5 * app.width_px + 1.5
+    hw = _centroid_hw(app)
     j0, w0, w1 = _centre_window(float(band), float(hw))
     status, st, coef, cov, geo, packed, Vn, vcov = _nb_back(
         v, float(app.base), Bo, lo, hi, _CEN_K[K], j0, w0, w1, usable,
