@@ -39,9 +39,11 @@ from .detect import (
     ridge_image,
 )
 
+#: centred row windows of the pieces: the four laterals yes, the central film no
 _CEN_K = {4: np.ones(4, np.bool_), 5: np.array([True, True, True, True, False])}
-for _a in _CEN_K.values():
-    _a.setflags(write=False)
+for _cen in _CEN_K.values():
+    _cen.setflags(write=False)
+del _cen
 
 
 @_njit
@@ -108,6 +110,15 @@ def _dot2(ax, ay, bx, by):
 
 
 @_njit
+def _no_pass(status, V):
+    """:func:`_nb_front`'s result when the general code must run (placeholders of the same
+    types, allocated only then)."""
+    empty = np.zeros((1, 1), np.float32)
+    return (status, V, 0.0, np.zeros(4, np.int64), np.zeros((5, 14)), np.zeros(5, np.int64), 0,
+            empty, empty, np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1), np.bool_))
+
+
+@_njit
 def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, tol0,
               stable_lim, pins, rp, hp, H, W, Bo, band):
     """Prediction (``_prior_from_detection``), windows (``_windows``), region of interest,
@@ -122,15 +133,12 @@ def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, tol
         for i in range(2):
             for j in range(2):
                 V[i, j] = PV[i, j] + (PV[i, j] - BV[i, j])
-    empty = np.zeros((1, 1), np.float32)
-    dummy = (V, 0.0, np.zeros(4, np.int64), np.zeros((5, 14)), np.zeros(5, np.int64), 0,
-             empty, empty, np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1), np.bool_))
     if not post:
         d0 = PV[1, 0] - PV[0, 0]
         d1 = PV[1, 1] - PV[0, 1]
         nd = _py_hypot(d0, d1)
         if nd == 0 or _dot2(V[1, 0] - V[0, 0], V[1, 1] - V[0, 1], d0, d1) / nd < a_min:
-            return (1,) + dummy
+            return _no_pass(1, V)
     vidx = (0, 0, 1, 1) if post else (0, 1, 0, 1)
     T = np.empty((4, 2))
     C = np.empty(4)
@@ -153,7 +161,7 @@ def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, tol
                    _py_hypot(PV[1, 0] - BV[1, 0], PV[1, 1] - BV[1, 1]))
     tol = tol0 + 0.5 * move
     if not (math.isfinite(pred_err) and pred_err < stable_lim):
-        return (2,) + dummy
+        return _no_pass(2, V)
     w3 = 3.0 * width
     a_hi = np.empty(4)
     for k in range(4):
@@ -181,7 +189,7 @@ def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, tol
     y1 = min(math.ceil(ymax + m) + 1, H)
     roi = np.array([x0, y0, x1, y1], np.int64)
     if x1 - x0 < 4 or y1 - y0 < 4:
-        return (3,) + dummy
+        return _no_pass(3, V)
     par = np.zeros((5, 14))
     n_k = np.zeros(5, np.int64)
     for k in range(4):
@@ -204,7 +212,7 @@ def _nb_front(PV, BV, have_before, post, Ppk, pred_err, width, a_min, a_hi0, tol
     n_a = 0
     for k in range(K):
         if not par[k, 9] - par[k, 8] >= 3.0:
-            return (4,) + dummy
+            return _no_pass(4, V)
         n_k[k] = int(math.floor((par[k, 9] - par[k, 8]) / par[k, 10]) + 1)
         n_a = max(n_a, n_k[k])
     X, Y, A, bp, usable = _nb_grid(par[:K], n_a, Bo, float(x0), float(y0), band,
