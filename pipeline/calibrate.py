@@ -402,6 +402,13 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
     than 3 robust sigmas) — so films ending on the pin do not pull the centre. ``rounds``
     re-centrings (default 2).
     """
+    c, r, _ = _refine_pin(frame, centre, radius, rounds)
+    return c, r
+
+
+def _refine_pin(frame, centre, radius, rounds) -> tuple[np.ndarray, float, int]:
+    """:func:`refine_pin` and the number of rounds completed (0: no disc was found there, the
+    centre and radius are returned as given)."""
     h, w = frame.shape[:2]
     c = np.array([float(centre[0]), float(centre[1])])
     r = float(radius)
@@ -410,6 +417,7 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
     from . import detect as _de
     from .detect import _bilinear
 
+    done = 0
     for _ in range(rounds):
         R = int(math.ceil(2.2 * r + 4))
         x0, x1 = max(int(c[0]) - R, 0), min(int(c[0]) + R + 1, w)
@@ -423,6 +431,7 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
                                  float(y0), out):
                 break
             c, r = out[:2].copy(), float(out[2])
+            done += 1
             continue
         pin_s = _bilinear(roi, c[0] - x0 + r * disc[:, 0], c[1] - y0 + r * disc[:, 1])
         rr_ = np.r_[1.6 * r + 2, 1.8 * r + 2.5, 2.0 * r + 3]
@@ -470,7 +479,8 @@ def refine_pin(frame: np.ndarray, centre, radius: float, *,
                 break
             keep = new
         c, r = cc, rr
-    return c, float(r)
+        done += 1
+    return c, float(r), done
 
 
 @_njit
@@ -604,6 +614,21 @@ def _nb_pin_round(roi, cx, cy, r, disc, ring_th, dirs, x0, y0, out):
             break
         keep[:] = new
     out[0], out[1], out[2] = ccx, ccy, rr
+    return True
+
+
+def pins_settled(frame: np.ndarray, pins_px, radius_px: float, *, which=(2, 3),
+                 tol_px: float = 0.3) -> bool:
+    """Whether the pins ``which`` are at ``pins_px`` in ``frame``: each one re-centred from
+    there (one round of :func:`refine_pin`) is found — a disc of radius within 25 % of
+    ``radius_px`` — within ``tol_px`` px of its place. (A place where no disc is found does
+    not count as settled: the refinement then returns the place itself.)"""
+    P = np.array(pins_px, float).reshape(4, 2)
+    for k in which:
+        c, r, done = _refine_pin(frame, P[k], radius_px, 1)
+        if (done < 1 or not abs(r - radius_px) <= 0.25 * radius_px
+                or not math.hypot(c[0] - P[k][0], c[1] - P[k][1]) < tol_px):
+            return False
     return True
 
 

@@ -135,7 +135,7 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
 def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, device_frame,
              start, stop, keep_detections, grey) -> ExtractionResult:
     from . import __version__
-    from .calibrate import calibrate_frame, calibration_from_pins, track_pins
+    from .calibrate import calibrate_frame, calibration_from_pins, pins_settled, track_pins
     from .detect import estimate_appearance
     from .frames import ArrayFrames, FrameSequence, open_frames
     from .t1 import T1NotFound, find_t1, manual_t1
@@ -221,9 +221,9 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         for i, img in it:
             flag_pins = False
             if P is not None:
-                # settled at the calibrated place? (sliding pins re-centred from there)
-                Pc = track_pins(img, cal.pins_px, cal.pin_radius_px, n_iter=1, which=(2, 3))
-                if np.max(np.linalg.norm(Pc - cal.pins_px, axis=1)) < 0.3:
+                # settled at the calibrated place? (sliding pins re-centred from there; asked
+                # in every frame: a track that drifted off the pins is caught here)
+                if pins_settled(img, cal.pins_px, cal.pin_radius_px, which=(2, 3)):
                     P = P_prev = None
                 else:
                     guess = P if P_prev is None else P + (P - P_prev)

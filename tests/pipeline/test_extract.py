@@ -140,6 +140,38 @@ def test_small_pins_fast_rod_are_refound():
     assert np.max(np.abs(e)) < 0.5
 
 
+@pytest.mark.parametrize("look", ["backlit", "reflected"])
+def test_pins_moved_flags_follow_the_moving_pins(look, tmp_path):
+    """The frames flagged ``pins_moved`` are exactly those in which the sliding pins are not
+    yet at their final place (the truth's ``pins_moving``), in both lights. (A re-centring
+    that finds no disc at the final place — e.g. a flat, compressed background — used to
+    count as "settled" there: on this reflected-light video the pins were never tracked.)"""
+    t = (np.arange(24) + 0.4) / FPS
+    path = tmp_path / f"synthetic_{look}.avi"
+    truth = sy.render_experiment(sy.demo_shapes(tau_s=0.06, bow=0.08), t, path=path, fps=FPS,
+                                 codec="MJPG", pre_t1_s=10 / FPS, seed=7, look=look)
+    res = extract(path)
+    moved = res.table["flags"].str.contains("pins_moved").to_numpy()
+    assert truth.pins_moving.to_numpy().sum() == 10
+    assert np.array_equal(moved, truth.pins_moving.to_numpy())
+
+
+def test_pins_settled_needs_a_disc_at_the_place():
+    """:func:`pins_settled` is True for pins at their place, False where they have moved
+    away, and False on a blank frame (no disc found is not "settled")."""
+    from pipeline.calibrate import detect_pins, pins_settled
+
+    t = np.array([0.5, 12.5]) / FPS
+    _, fr = sy.render_frames(sy.demo_shapes(tau_s=0.02), t, fps=FPS, width_px=400,
+                             pre_t1_s=12 / FPS)
+    P0, r = detect_pins(fr[0])
+    P1, _ = detect_pins(fr[-1])
+    assert np.max(np.linalg.norm(P1 - P0, axis=1)) > 2 * r  # the rod has moved
+    assert pins_settled(fr[-1], P1, r) and pins_settled(fr[0], P0, r)
+    assert not pins_settled(fr[0], P1, r)
+    assert not pins_settled(np.full_like(fr[0], 128), P1, r)
+
+
 def test_opencv_threads_do_not_change_the_result_and_are_restored(video):
     """Single-threaded OpenCV (the default during extraction) gives exactly the table of the
     multi-threaded one, and the caller's OpenCV setting is restored."""
@@ -236,6 +268,9 @@ def test_no_thread_left_when_a_video_has_no_pins(tmp_path):
 
 #: the tables of the bundled SYNTHETIC videos as extracted before the third throughput pass
 #: (commit 537caca; identical bit for bit after it): sums over the rows, NaN rows skipped.
+#: BLG's since the sliding pins are tracked until they truly settle (session 5; before, a
+#: re-centring that found no disc counted as settled at frame 3 of 60: the pre-T1 pins moved
+#: the T1 time by 4e-10 s and the vertex coordinates by ~1e-6 px per row).
 #: Keyed by the first 16 hex digits of the video's sha256 (a re-rendered video is skipped).
 _BUNDLED_TABLES = {
     "sds": ("020672f2e5ac44a6", dict(n=337, n_ok=312, t1_frame=25,
@@ -244,10 +279,10 @@ _BUNDLED_TABLES = {
                                      arc=64819.07722579061, err=7.640056104205603,
                                      old=476.72901322154996)),
     "blg": ("b27f82922e5a652a", dict(n=1454, n_ok=1394, t1_frame=60,
-                                     t1_time_s=0.11811990694186977, l1=283805.8138871715,
-                                     l1_f=226606118.6650703, xy=1165842.9810057734,
-                                     arc=283805.89915621164, err=39.009534034126524,
-                                     old=1147.2470154481778)),
+                                     t1_time_s=0.11811990654274569, l1=283805.8140693406,
+                                     l1_f=226606118.67365032, xy=1165842.9863335392,
+                                     arc=283805.8992726452, err=39.009518897551445,
+                                     old=1147.2470408207046)),
 }
 
 
