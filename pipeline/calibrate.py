@@ -645,6 +645,11 @@ def track_pins(frame: np.ndarray, pins_px, radius_px: float, *, n_iter: int = 2,
     return P
 
 
+#: (method, dp, param1, param2) of the Hough circle detectors, strictest first (OpenCV's
+#: constants: HOUGH_GRADIENT_ALT = 4, HOUGH_GRADIENT = 3)
+_HOUGH_TRIALS = ((4, 1.5, 250, 0.8), (4, 1.5, 150, 0.6), (3, 1.0, 120, 18), (3, 1.0, 80, 12))
+
+
 def detect_pins(frame: np.ndarray, *, r_min: float | None = None, r_max: float | None = None,
                 fixed_side: str = "left", max_candidates: int = 14,
                 where: str = "frame 0") -> tuple[np.ndarray, float]:
@@ -679,8 +684,7 @@ def detect_pins(frame: np.ndarray, *, r_min: float | None = None, r_max: float |
     r_max = float(r_max) if r_max else 0.1 * min(h, w)
     blur = cv2.GaussianBlur(g, (0, 0), 1.2)
     found: list = []
-    trials = ((cv2.HOUGH_GRADIENT_ALT, 1.5, 250, 0.8), (cv2.HOUGH_GRADIENT_ALT, 1.5, 150, 0.6),
-              (cv2.HOUGH_GRADIENT, 1.0, 120, 18), (cv2.HOUGH_GRADIENT, 1.0, 80, 12))
+    trials = _HOUGH_TRIALS
     for method, dp, p1, p2 in trials:
         c = cv2.HoughCircles(blur, method, dp=dp, minDist=max(2 * r_min, 8), param1=p1,
                              param2=p2, minRadius=int(r_min), maxRadius=int(math.ceil(r_max)))
@@ -736,6 +740,120 @@ def detect_pins(frame: np.ndarray, *, r_min: float | None = None, r_max: float |
     P = np.array([c for c, _ in refined])
     radius = float(np.mean([rr for _, rr in refined]))
     return order_pins(P, fixed_side=fixed_side), radius
+
+
+def find_pins_again(frame: np.ndarray, pins_px, radius_px: float, *,
+                    fixed_side: str = "left") -> tuple[np.ndarray, float] | None:
+    """The pins of another frame of the same recording, from ``pins_px`` found in one frame
+    (ordered as :data:`PIN_NAMES`): what :func:`detect_pins` finds, at a fraction of its cost.
+
+    The fixed pair (pins 0 and 1) is re-centred where it was; each sliding pin is re-centred
+    where it was if it is still there, else looked for along the rod — with the Hough
+    detector of :func:`detect_pins`, radius within 30 % of ``radius_px``, in the band the pin
+    sweeps perpendicular to the fixed pair, from beside the fixed pins to the image border —
+    and the two sliding pins must have moved together (a rigid rod). Every pin is refined
+    as in :func:`detect_pins` (:func:`refine_pin`); the four must pass its rectangle test.
+
+    Returns
+    -------
+    (pins_px, radius_px) or None
+        None when any of this fails (a moved camera, a pin out of view, an unexpected
+        motion): then run :func:`detect_pins`.
+    """
+    import cv2
+
+    P = np.array(pins_px, float).reshape(4, 2)
+    r0 = float(radius_px)
+    if not (np.all(np.isfinite(P)) and math.isfinite(r0) and r0 > 0):
+        return None
+    img = np.asarray(frame)
+    h, w = img.shape[:2]
+    out = P.copy()
+    radii = np.empty(4)
+
+    def found(c, r, done):
+        return done >= 1 and abs(r - r0) <= 0.25 * r0 and 0 <= c[0] < w and 0 <= c[1] < h
+
+    for k in (0, 1):
+        c, r, done = _refine_pin(img, P[k], r0, 2)
+        if not (found(c, r, done) and math.hypot(*(c - P[k])) < 0.5):
+            return None
+        out[k], radii[k] = c, r
+    moved = []
+    for k in (2, 3):
+        c, r, done = _refine_pin(img, P[k], r0, 2)
+        moved.append(not (found(c, r, done) and math.hypot(*(c - P[k])) < 0.3))
+        out[k], radii[k] = c, r
+    if any(moved):
+        u = 0.5 * (P[2] + P[3]) - 0.5 * (P[0] + P[1])
+        v = P[1] - P[0]
+        n = np.array([v[1], -v[0]]) / max(float(np.linalg.norm(v)), 1e-9)
+        if float(n @ u) < 0:
+            n = -n  # the rod's direction, away from the fixed pair
+        g = _as_u8(img)
+        lo_r, hi_r = max(int(0.7 * r0), 1), int(math.ceil(1.3 * r0))
+        m = int(math.ceil(2.0 * r0 + 8))
+        cands = []
+        for k in (2, 3):
+            # the segment the pin can be on: from beside the fixed pins to the border
+            s_lo = 2.5 * r0 - float((P[k] - 0.5 * (P[0] + P[1])) @ n)
+            s_hi = 2.0 * math.hypot(w, h)
+            for t_lim in (0.0, w - 1.0):
+                if abs(n[0]) > 1e-9:
+                    s_b = (t_lim - P[k][0]) / n[0]
+                    if s_b > 0:
+                        s_hi = min(s_hi, s_b)
+            for t_lim in (0.0, h - 1.0):
+                if abs(n[1]) > 1e-9:
+                    s_b = (t_lim - P[k][1]) / n[1]
+                    if s_b > 0:
+                        s_hi = min(s_hi, s_b)
+            if not s_hi > s_lo:
+                return None
+            ends = np.array([P[k] + s_lo * n, P[k] + s_hi * n])
+            x0, y0 = (np.floor(ends.min(axis=0)) - m).astype(int)
+            x1, y1 = (np.ceil(ends.max(axis=0)) + m + 1).astype(int)
+            x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+            if x1 - x0 < 2 * lo_r + 4 or y1 - y0 < 2 * lo_r + 4:
+                return None
+            blur = cv2.GaussianBlur(np.ascontiguousarray(g[y0:y1, x0:x1]), (0, 0), 1.2)
+            ck = []
+            for method, dp, p1, p2 in _HOUGH_TRIALS:
+                c = cv2.HoughCircles(blur, method, dp=dp, minDist=max(2 * lo_r, 8),
+                                     param1=p1, param2=p2, minRadius=lo_r, maxRadius=hi_r)
+                if c is None:
+                    continue
+                for x, y, _ in c[0][:8]:
+                    q = np.array([x + x0, y + y0]) - P[k]
+                    # on the rod's line (within half a radius and 2 px), off the fixed pins
+                    if (abs(float(q @ np.array([-n[1], n[0]]))) <= 0.5 * r0 + 2.0
+                            and float(q @ n) >= s_lo):
+                        ck.append(np.array([x + x0, y + y0], float))
+                if ck:
+                    break
+            if not ck:
+                return None
+            cands.append(ck)
+        # the pair that moved together
+        best, best_d = None, math.inf
+        for a in cands[0]:
+            for b in cands[1]:
+                d = float(np.linalg.norm((a - P[2]) - (b - P[3])))
+                if d < best_d:
+                    best, best_d = (a, b), d
+        if best is None or best_d > max(0.5 * r0, 3.0):
+            return None
+        for k, c0 in zip((2, 3), best, strict=True):
+            c, r, done = _refine_pin(img, c0, r0, 2)
+            if not found(c, r, done):
+                return None
+            out[k], radii[k] = c, r
+    if _rect_score(out) > 0.25:
+        return None
+    ordered = order_pins(out, fixed_side=fixed_side)
+    if not np.array_equal(ordered, out):
+        return None
+    return out, float(np.mean(radii))
 
 
 def calibrate_frame(frame: np.ndarray, d1_m: float = 0.04, *, mode: str = "auto",

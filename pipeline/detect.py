@@ -2122,10 +2122,14 @@ def _finish(V, V_pred, cov, fits, central, phase, app, ex, h, w) -> Detection:
     if phase == "post":
         if central is None:
             flags.append("short_l1")
-        return Detection(phase="post", vertices=V, vertex_cov=cov, l1_px=Lc, l1_arc_px=arc,
-                         pred_err_px=perr,
-                         l1_err_px=err, signed_l1_px=float((V[1] - V[0]) @ ex), centreline=cl,
-                         branches=tuple(fits) + (central,), flags=tuple(flags))
+        # (every field given: the frozen dataclass's __init__ costs ~5 us a frame)
+        det = object.__new__(Detection)
+        det.__dict__.update(phase="post", vertices=V, vertex_cov=cov, l1_px=Lc, l1_arc_px=arc,
+                            l1_err_px=err, l_old_px=math.nan,
+                            signed_l1_px=float((V[1] - V[0]) @ ex), centreline=cl,
+                            branches=tuple(fits) + (central,), flags=tuple(flags),
+                            pred_err_px=perr)
+        return det
     XL, _ = _solve_vertex([fits[0], fits[1]], V.mean(0))
     XR, _ = _solve_vertex([fits[2], fits[3]], V.mean(0))
     signed = float((XR - XL) @ ex) if XL is not None and XR is not None else math.nan

@@ -135,7 +135,13 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
 def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, device_frame,
              start, stop, keep_detections, grey) -> ExtractionResult:
     from . import __version__
-    from .calibrate import calibrate_frame, calibration_from_pins, pins_settled, track_pins
+    from .calibrate import (
+        calibrate_frame,
+        calibration_from_pins,
+        find_pins_again,
+        pins_settled,
+        track_pins,
+    )
     from .detect import estimate_appearance
     from .frames import ArrayFrames, FrameSequence, open_frames
     from .t1 import T1NotFound, find_t1, manual_t1
@@ -183,9 +189,21 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         head = next(gen, None)
         if calibration is None:
             if last_img is not None:
+                # from the first frame's pins when they can be followed there (the fixed pair
+                # in place, the sliding pair along the rod; ~1.3 ms instead of 3-4 ms for
+                # 640x480, 2.4 instead of ~19 ms for 1280x960), else found afresh
+                again = (find_pins_again(last_img, cal_first.pins_px, cal_first.pin_radius_px,
+                                         fixed_side=fixed_side)
+                         if cal_first is not None else None)
                 try:
-                    cal_last = calibrate_frame(last_img, d1_m, mode=device_frame,
-                                               fixed_side=fixed_side, where=f"frame {last_i}")
+                    if again is not None:
+                        cal_last = calibration_from_pins(
+                            again[0], d1_m, mode=device_frame, image_shape=last_img.shape[:2],
+                            pin_radius_px=again[1], source=f"pins detected in frame {last_i}")
+                    else:
+                        cal_last = calibrate_frame(last_img, d1_m, mode=device_frame,
+                                                   fixed_side=fixed_side,
+                                                   where=f"frame {last_i}")
                 except InputError as exc:
                     err = err or exc
             base = cal_last or cal_first

@@ -16,6 +16,7 @@ fit of its own, an unstable prediction — returns None and the general code run
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -35,6 +36,7 @@ from .detect import (
     _new_fit,
     _offsets,
     _reach,
+    _rect_kernel,
     _row_ranges,
     ridge_image,
 )
@@ -44,6 +46,9 @@ _CEN_K = {4: np.ones(4, np.bool_), 5: np.array([True, True, True, True, False])}
 for _cen in _CEN_K.values():
     _cen.setflags(write=False)
 del _cen
+#: the pieces' groups (the central film alone)
+_GRP = {4: (0, 0, 0, 0), 5: (0, 0, 0, 0, 1)}
+_NO_PINS = np.zeros((4, 2))  # (writable: numba compiles read-only arrays separately)
 
 
 @_njit
@@ -300,6 +305,36 @@ def _nb_back(v, base, Bo, lo, hi, cen_k, j0, w0, w1, usable, thr, hw, A, bp, par
     return 0, st, coef, cov, geo, packed, Vn, vcov
 
 
+@functools.lru_cache(maxsize=8)
+def _app_consts(app):
+    """Per-video constants of the pass from the appearance (the same every frame): narrow
+    band, its sample offsets, window reach, base tolerance, stability limit, centroid
+    half-width and centre window, hat kernel and padding."""
+    band = float(_narrow_band(app))
+    hw = float(_centroid_hw(app))
+    pad = app.kernel + int(3 * app.pre_sigma) + 1
+    return (band, _offsets(band), float(app.a_min), float(_reach(app)), float(_base_tol(app)),
+            float(0.15 * band), hw, _centre_window(band, hw), pad,
+            float(app.threshold - app.base), float(app.base), float(app.width_px))
+
+
+def _ridge_roi(frame, app, x0, y0, x1, y1, pad):
+    """``ridge_image(frame, app, (x0, y0, x1, y1))[0]``, same values: on integer frames
+    without pre-smoothing the hat is taken on the padded view in place (no contiguous copy)
+    and only the region is converted to float32."""
+    h, w = frame.shape[:2]
+    X0, Y0 = max(x0 - pad, 0), max(y0 - pad, 0)
+    X1, Y1 = min(x1 + pad, w), min(y1 + pad, h)
+    if app.pre_sigma > 0 or frame.dtype not in (np.uint8, np.uint16):
+        return ridge_image(frame, app, (x0, y0, x1, y1))[0]
+    import cv2
+
+    r = cv2.morphologyEx(frame[Y0:Y1, X0:X1],
+                         cv2.MORPH_BLACKHAT if app.dark_films else cv2.MORPH_TOPHAT,
+                         _rect_kernel(app.kernel), borderType=cv2.BORDER_REPLICATE)
+    return r[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0].astype(np.float32)
+
+
 def tracked_pass(frame, cal, app, prior, before, ex) -> tuple[Detection, float] | None:
     """``_refine(frame, cal, app, _prior_from_detection(prior, before, app), ex)`` and the
     prior's band ``tol`` for a stable prediction, or None where the general code must run."""
@@ -313,43 +348,37 @@ def tracked_pass(frame, cal, app, prior, before, ex) -> tuple[Detection, float] 
     have_before = before is not None and before.found and before.phase == prior.phase
     post = prior.phase == "post"
     hp = cal is not None and all(map(math.isfinite, cal.pins_px.ravel().tolist()))
-    pins = cal.pins_px if hp else np.zeros((4, 2))
+    pins = cal.pins_px if hp else _NO_PINS
     rp = cal.pin_radius_px if hp and math.isfinite(cal.pin_radius_px) else 0.0
-    a_min = app.a_min
-    band = _narrow_band(app)
-    Bo = _offsets(float(band))
+    (band, Bo, a_min, reach, tol0, stable_lim, hw, (j0, w0, w1), pad, thr, base,
+     wpx) = _app_consts(app)
     Ppk = np.stack([f.packed for f in br[:4]])
     h, w = frame.shape[:2]
     BV = before.vertices if have_before else prior.vertices
     (status, V, tol, roi, par, n_k, K, X, Y, A, bp, usable) = _nb_front(
-        prior.vertices, BV, have_before, post, Ppk, float(prior.pred_err_px),
-        float(app.width_px), float(a_min), float(_reach(app)), float(_base_tol(app)),
-        float(0.15 * band), np.asarray(pins, float), float(rp), hp, h, w, Bo, float(band))
+        prior.vertices, BV, have_before, post, Ppk, float(prior.pred_err_px), wpx, a_min,
+        reach, tol0, stable_lim, pins, float(rp), hp, h, w, Bo, band)
     if status:
         return None
     x0, y0, x1, y1 = roi.tolist()
-    r, _, _ = ridge_image(frame, app, (x0, y0, x1, y1))
-    v = cv2.remap(r, X, Y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                  borderValue=float(app.base))
+    r = _ridge_roi(frame, app, x0, y0, x1, y1, pad)
+    v = cv2.remap(r, X, Y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=base)
     n_k = tuple(n_k[:K].tolist())
     n_a = max(n_k)
     v = v.reshape(K, n_a, len(Bo))
-    grp = (0, 0, 0, 0, 1) if K == 5 else (0, 0, 0, 0)
-    lo, hi = _row_ranges(grp, n_k, n_a)
-    hw = _centroid_hw(app)
-    j0, w0, w1 = _centre_window(float(band), float(hw))
+    lo, hi = _row_ranges(_GRP[K], n_k, n_a)
     status, st, coef, cov, geo, packed, Vn, vcov = _nb_back(
-        v, float(app.base), Bo, lo, hi, _CEN_K[K], j0, w0, w1, usable,
-        float(app.threshold - app.base), float(hw), A, bp, par, post, V, float(ex[0]),
-        float(ex[1]), float(a_min))
+        v, base, Bo, lo, hi, _CEN_K[K], j0, w0, w1, usable, thr, hw, A, bp, par, post, V,
+        float(ex[0]), float(ex[1]), a_min)
     if status:
         return None
     fits = []
-    for k in range(K):
-        if st[k]:
-            a_lo, a_hi, n_bins, width, amp, rms = geo[k].tolist()
-            f = _new_fit(par[k, 0:2].copy(), par[k, 2:4].copy(), coef[k], cov[k], a_lo, a_hi,
-                         int(n_bins), width, amp + app.base, rms)
+    ot = par[:, 0:4].copy()
+    for k, (ok, (a_lo, a_hi, n_bins, width, amp, rms)) in enumerate(
+            zip(st.tolist(), geo.tolist(), strict=True)):
+        if ok:
+            f = _new_fit(ot[k, 0:2], ot[k, 2:4], coef[k], cov[k], a_lo, a_hi, int(n_bins),
+                         width, amp + base, rms)
             f.__dict__["packed"] = packed[k]
         else:
             f = None

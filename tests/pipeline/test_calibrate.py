@@ -135,3 +135,46 @@ def test_compiled_pin_refinement_equals_reference(look, monkeypatch):
             np.testing.assert_allclose(a[0], b[0], atol=1e-9)
             assert a[1] == pytest.approx(b[1], abs=1e-9)
             assert np.linalg.norm(a[0] - truth[k]) < 0.15
+
+
+def _rod_frames(look="backlit", **kw):
+    """First and last frame of a SYNTHETIC pre-T1 rod push (sliding pins move ~40 px)."""
+    t = (np.arange(2) + 0.4) / 500.0
+    truth, fr = sy.render_frames(sy.demo_shapes(tau_s=0.05), t, fps=500.0, pre_t1_s=10 / 500,
+                                 look=look, **kw)
+    return fr[0], fr[-1], truth.attrs
+
+
+@pytest.mark.parametrize("look,kw", [("backlit", dict(width_px=640)),
+                                     ("reflected", dict(width_px=480, noise=0.01)),
+                                     ("backlit", dict(width_px=640, rotation_deg=4.0,
+                                                      perspective=0.04))])
+def test_find_pins_again_follows_the_rod_to_a_fresh_detection(look, kw):
+    """The last frame's pins followed from the first frame's are the pins a fresh detection
+    finds (within 0.01 px, which is 10-100x below its error against the truth), also along a
+    rod tilted in the image."""
+    first, last, meta = _rod_frames(look, **kw)
+    P0, r0 = cal.detect_pins(first)
+    P1, r1 = cal.detect_pins(last)
+    assert np.max(np.linalg.norm(P1 - P0, axis=1)) > 2.5 * r0  # the rod did move
+    got = cal.find_pins_again(last, P0, r0)
+    assert got is not None
+    np.testing.assert_allclose(got[0], P1, atol=0.01)
+    assert got[1] == pytest.approx(r1, abs=0.01)
+    assert np.max(np.linalg.norm(got[0] - np.array(meta["pins_px"]), axis=1)) < 0.15
+    # pins that did not move are re-centred in place
+    same = cal.find_pins_again(last, P1, r1)
+    np.testing.assert_allclose(same[0], P1, atol=0.01)
+
+
+def test_find_pins_again_declines_when_it_cannot_follow():
+    """None (the caller then detects afresh) when the camera moved, when the frame holds no
+    pins, and when the sliding pins did not move along the rod together."""
+    first, last, _ = _rod_frames(width_px=480)
+    P0, r0 = cal.detect_pins(first)
+    shifted = np.roll(last, (0, 6), axis=(0, 1))  # camera moved by 6 px
+    assert cal.find_pins_again(shifted, P0, r0) is None
+    assert cal.find_pins_again(np.full_like(last, 200), P0, r0) is None
+    Q = P0.copy()
+    Q[3] += 5.0 * r0 * (Q[3] - Q[1]) / np.linalg.norm(Q[3] - Q[1])  # only one pin "moved"
+    assert cal.find_pins_again(first, Q, r0) is None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -266,23 +267,25 @@ def test_no_thread_left_when_a_video_has_no_pins(tmp_path):
     assert not any(t.name in names and t.is_alive() for t in threading.enumerate())
 
 
-#: the tables of the bundled SYNTHETIC videos as extracted before the third throughput pass
-#: (commit 537caca; identical bit for bit after it): sums over the rows, NaN rows skipped.
-#: BLG's since the sliding pins are tracked until they truly settle (session 5; before, a
-#: re-centring that found no disc counted as settled at frame 3 of 60: the pre-T1 pins moved
-#: the T1 time by 4e-10 s and the vertex coordinates by ~1e-6 px per row).
+#: the tables of the bundled SYNTHETIC videos: sums over the rows, NaN rows skipped. Bit for
+#: bit the same through the third to fifth throughput passes (commit 537caca on); changed in
+#: session 5 by (1) the sliding pins tracked until they truly settle (before, a re-centring
+#: that found no disc counted as settled: BLG at frame 3 of 60) and (2) the last frame's pins
+#: followed from the first frame's (:func:`pipeline.calibrate.find_pins_again`, within
+#: 1e-4 px of a fresh detection here): l1 by 1e-5 px on average per row (max 1e-3 px SDS,
+#: 0.04 px in one BLG frame), T1 times by < 4e-10 s.
 #: Keyed by the first 16 hex digits of the video's sha256 (a re-rendered video is skipped).
 _BUNDLED_TABLES = {
     "sds": ("020672f2e5ac44a6", dict(n=337, n_ok=312, t1_frame=25,
-                                     t1_time_s=0.024047650695601285, l1=64819.0740859074,
-                                     l1_f=12063571.823288476, xy=261455.86169513044,
-                                     arc=64819.07722579061, err=7.640056104205603,
-                                     old=476.72901322154996)),
+                                     t1_time_s=0.024047650601821128, l1=64819.07693447664,
+                                     l1_f=12063572.08515005, xy=261455.87146252394,
+                                     arc=64819.080071993994, err=7.63993059355554,
+                                     old=476.7290095777818)),
     "blg": ("b27f82922e5a652a", dict(n=1454, n_ok=1394, t1_frame=60,
-                                     t1_time_s=0.11811990654274569, l1=283805.8140693406,
-                                     l1_f=226606118.67365032, xy=1165842.9863335392,
-                                     arc=283805.8992726452, err=39.009518897551445,
-                                     old=1147.2470408207046)),
+                                     t1_time_s=0.11811990681133132, l1=283805.6702310764,
+                                     l1_f=226606028.90081388, xy=1165842.408802709,
+                                     arc=283805.7548006985, err=38.995199499685214,
+                                     old=1147.247049998582)),
 }
 
 
@@ -382,10 +385,13 @@ def test_compiled_tracked_pass_gives_the_general_path_s_table(tmp_path, monkeypa
         return out
 
     monkeypatch.setattr(tr, "tracked_pass", counted)
-    a = extract(path, keep_detections=False)
+    a = extract(path, keep_detections=True)
     monkeypatch.setattr(tr, "tracked_pass", lambda *args, **kw: None)
     b = extract(path, keep_detections=False)
     assert sum(calls) >= 0.8 * len(a.table)
+    # detections built without the dataclass __init__ still carry every field
+    names = {f.name for f in dataclasses.fields(de.Detection)}
+    assert all(names <= set(d.__dict__) for d in a.detections)
     assert a.t1.frame == b.t1.frame and a.t1.time_frames == b.t1.time_frames
     assert list(a.table["flags"]) == list(b.table["flags"])
     cols = ["l1_px", "l1_arc_px", "l1_err_px", "xl_px", "yl_px", "xr_px", "yr_px",
