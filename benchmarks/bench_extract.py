@@ -29,8 +29,9 @@ the code on the same files; ``--only``: the cases whose name contains TEXT, no b
 videos); ``--detector VIDEO``: single-threaded CPU time of the tracked detector and of the
 frame iteration on one video; ``--compare OTHER_CHECKOUT [--videos DIR]``: throughput of
 this code against another checkout's (e.g. ``git worktree add /tmp/before COMMIT``) in one run,
-alternated with plain decoding; ``--sweep``: the robustness sweep instead (film width, pin size,
-camera roll, contrast, w, blurred reflected light; accuracy only).
+alternated with plain decoding (``--reps N`` rounds, default 7); ``--sweep``: the robustness
+sweep instead (film width, pin size, camera roll, contrast, w, blurred reflected light;
+accuracy only).
 """
 
 from __future__ import annotations
@@ -353,10 +354,12 @@ def main(argv) -> int:
         return sweep()
     if "--compare" in argv:
         vids = Path(argv[argv.index("--videos") + 1]) if "--videos" in argv else None
+        reps = int(argv[argv.index("--reps") + 1]) if "--reps" in argv else 7
+        other = Path(argv[argv.index("--compare") + 1])
         if vids is None:
             with tempfile.TemporaryDirectory(prefix="foamt1-bench-") as td:
-                return compare(Path(argv[argv.index("--compare") + 1]), Path(td))
-        return compare(Path(argv[argv.index("--compare") + 1]), vids)
+                return compare(other, Path(td), reps=reps)
+        return compare(other, vids, reps=reps)
     if "--detector" in argv:
         return detector_only(Path(argv[argv.index("--detector") + 1]))
     quick = "--quick" in argv
