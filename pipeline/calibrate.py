@@ -620,13 +620,15 @@ def _nb_pin_round(roi, cx, cy, r, disc, ring_th, dirs, x0, y0, out):
 def pins_settled(frame: np.ndarray, pins_px, radius_px: float, *, which=(2, 3),
                  tol_px: float = 0.3) -> bool:
     """Whether the pins ``which`` are at ``pins_px`` in ``frame``: each one re-centred from
-    there (one round of :func:`refine_pin`) is found — a disc of radius within 25 % of
-    ``radius_px`` — within ``tol_px`` px of its place. (A place where no disc is found does
-    not count as settled: the refinement then returns the place itself.)"""
+    there (one round of :func:`refine_pin`) is found — a disc edge was fitted, of a radius
+    within 1/3..3 x ``radius_px`` — within ``tol_px`` px of its place. (A place where no disc
+    is found does not count as settled: the refinement then returns the place itself.)
+    ``radius_px`` is the calibration's mean over the four pins, so the radius test is loose:
+    the fixed and the sliding pins may differ in size."""
     P = np.array(pins_px, float).reshape(4, 2)
     for k in which:
         c, r, done = _refine_pin(frame, P[k], radius_px, 1)
-        if (done < 1 or not abs(r - radius_px) <= 0.25 * radius_px
+        if (done < 1 or not radius_px / 3.0 <= r <= 3.0 * radius_px
                 or not math.hypot(c[0] - P[k][0], c[1] - P[k][1]) < tol_px):
             return False
     return True

@@ -157,6 +157,28 @@ def test_pins_moved_flags_follow_the_moving_pins(look, tmp_path):
     assert np.array_equal(moved, truth.pins_moving.to_numpy())
 
 
+def test_pins_moved_flags_with_fixed_pins_larger_than_the_sliding_ones():
+    """Pins of two sizes (the fixed pair 1.8x the sliding pair, painted over a SYNTHETIC
+    render): the calibration's radius is their mean, and the sliding pins still count as
+    settled once they stop (a radius test against the mean flagged every frame pins_moved,
+    none usable)."""
+    t = (np.arange(24) + 0.4) / FPS
+    truth, fr = sy.render_frames(sy.demo_shapes(tau_s=0.06, bow=0.08), t, fps=FPS,
+                                 pre_t1_s=10 / FPS, seed=7, look="backlit", width_px=640)
+    P = np.array(truth.attrs["pins_px"])
+    r = truth.attrs["look"]["pin_radius_d1"] * truth.attrs["px_per_d1"]
+    fr = fr.astype(float)
+    yy, xx = np.mgrid[0:fr.shape[1], 0:fr.shape[2]]
+    for k in (0, 1):
+        m = np.clip(1.8 * r + 0.5 - np.hypot(xx - P[k, 0], yy - P[k, 1]), 0, 1)
+        fr = fr * (1 - m) + fr[0, int(P[k, 1]), int(P[k, 0])] * m
+    res = extract(fr.astype(np.uint8), fps=FPS)
+    moved = res.table["flags"].str.contains("pins_moved").to_numpy()
+    assert res.calibration.pin_radius_px > 1.3 * r
+    assert np.array_equal(moved, truth.pins_moving.to_numpy())
+    assert int(res.table["ok"].sum()) == int((truth.phase == "post_t1").sum())
+
+
 def test_pins_settled_needs_a_disc_at_the_place():
     """:func:`pins_settled` is True for pins at their place, False where they have moved
     away, and False on a blank frame (no disc found is not "settled")."""
