@@ -192,9 +192,13 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                 # from the first frame's pins when they can be followed there (the fixed pair
                 # in place, the sliding pair along the rod; ~1.3 ms instead of 3-4 ms for
                 # 640x480, 2.4 instead of ~19 ms for 1280x960), else found afresh
-                again = (find_pins_again(last_img, cal_first.pins_px, cal_first.pin_radius_px,
-                                         fixed_side=fixed_side)
-                         if cal_first is not None else None)
+                again = None
+                if cal_first is not None:
+                    try:
+                        again = find_pins_again(last_img, cal_first.pins_px,
+                                                cal_first.pin_radius_px, fixed_side=fixed_side)
+                    except Exception:  # a shortcut only: whatever it trips on, detect afresh
+                        again = None
                 try:
                     if again is not None:
                         cal_last = calibration_from_pins(
