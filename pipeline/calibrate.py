@@ -800,16 +800,12 @@ def find_pins_again(frame: np.ndarray, pins_px, radius_px: float, *,
             # the segment the pin can be on: from beside the fixed pins to the border
             s_lo = 2.5 * r0 - float((P[k] - 0.5 * (P[0] + P[1])) @ n)
             s_hi = 2.0 * math.hypot(w, h)
-            for t_lim in (0.0, w - 1.0):
-                if abs(n[0]) > 1e-9:
-                    s_b = (t_lim - P[k][0]) / n[0]
-                    if s_b > 0:
-                        s_hi = min(s_hi, s_b)
-            for t_lim in (0.0, h - 1.0):
-                if abs(n[1]) > 1e-9:
-                    s_b = (t_lim - P[k][1]) / n[1]
-                    if s_b > 0:
-                        s_hi = min(s_hi, s_b)
+            for ax, lim in ((0, w - 1.0), (1, h - 1.0)):
+                if abs(n[ax]) > 1e-9:
+                    for t_lim in (0.0, lim):
+                        s_b = (t_lim - P[k][ax]) / n[ax]
+                        if s_b > 0:
+                            s_hi = min(s_hi, s_b)
             if not s_hi > s_lo:
                 return None
             ends = np.array([P[k] + s_lo * n, P[k] + s_hi * n])

@@ -272,9 +272,12 @@ def _hat(img: np.ndarray, app_dark: bool, kernel: int, pre_sigma: float,
     op = cv2.MORPH_BLACKHAT if app_dark else cv2.MORPH_TOPHAT
     if pre_sigma <= 0 and img.dtype in (np.uint8, np.uint16):
         # integer frames: min/max filters and the hat difference (closing >= img >= opening)
-        # are exact in the native type, and several times faster than in float32
-        r = cv2.morphologyEx(np.ascontiguousarray(img), op, ker,
-                             borderType=cv2.BORDER_REPLICATE)
+        # are exact in the native type, and several times faster than in float32. A region
+        # cut from a frame (rows with a stride) is passed as it is: OpenCV takes it without
+        # a copy and treats its edges as the image's (BORDER_REPLICATE there)
+        if not (img.ndim == 2 and img.strides[1] == img.itemsize and img.strides[0] > 0):
+            img = np.ascontiguousarray(img)
+        r = cv2.morphologyEx(img, op, ker, borderType=cv2.BORDER_REPLICATE)
         return r if native else r.astype(np.float32)
     f = img.astype(np.float32, copy=False)
     if pre_sigma > 0:
@@ -295,8 +298,9 @@ def ridge_image(frame: np.ndarray, app: Appearance, roi=None) -> tuple[np.ndarra
     pad = app.kernel + int(3 * app.pre_sigma) + 1
     X0, Y0 = max(x0 - pad, 0), max(y0 - pad, 0)
     X1, Y1 = min(x1 + pad, w), min(y1 + pad, h)
-    r = _hat(frame[Y0:Y1, X0:X1], app.dark_films, app.kernel, app.pre_sigma)
-    return r[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0], x0, y0
+    # the hat of the padded region in the frame's own type, only the region made float32
+    r = _hat(frame[Y0:Y1, X0:X1], app.dark_films, app.kernel, app.pre_sigma, native=True)
+    return r[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0].astype(np.float32, copy=False), x0, y0
 
 
 def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -36,7 +36,6 @@ from .detect import (
     _new_fit,
     _offsets,
     _reach,
-    _rect_kernel,
     _row_ranges,
     ridge_image,
 )
@@ -309,30 +308,12 @@ def _nb_back(v, base, Bo, lo, hi, cen_k, j0, w0, w1, usable, thr, hw, A, bp, par
 def _app_consts(app):
     """Per-video constants of the pass from the appearance (the same every frame): narrow
     band, its sample offsets, window reach, base tolerance, stability limit, centroid
-    half-width and centre window, hat kernel and padding."""
+    half-width and centre window, threshold above the base, base, film width."""
     band = float(_narrow_band(app))
     hw = float(_centroid_hw(app))
-    pad = app.kernel + int(3 * app.pre_sigma) + 1
     return (band, _offsets(band), float(app.a_min), float(_reach(app)), float(_base_tol(app)),
-            float(0.15 * band), hw, _centre_window(band, hw), pad,
+            float(0.15 * band), hw, _centre_window(band, hw),
             float(app.threshold - app.base), float(app.base), float(app.width_px))
-
-
-def _ridge_roi(frame, app, x0, y0, x1, y1, pad):
-    """``ridge_image(frame, app, (x0, y0, x1, y1))[0]``, same values: on integer frames
-    without pre-smoothing the hat is taken on the padded view in place (no contiguous copy)
-    and only the region is converted to float32."""
-    h, w = frame.shape[:2]
-    X0, Y0 = max(x0 - pad, 0), max(y0 - pad, 0)
-    X1, Y1 = min(x1 + pad, w), min(y1 + pad, h)
-    if app.pre_sigma > 0 or frame.dtype not in (np.uint8, np.uint16):
-        return ridge_image(frame, app, (x0, y0, x1, y1))[0]
-    import cv2
-
-    r = cv2.morphologyEx(frame[Y0:Y1, X0:X1],
-                         cv2.MORPH_BLACKHAT if app.dark_films else cv2.MORPH_TOPHAT,
-                         _rect_kernel(app.kernel), borderType=cv2.BORDER_REPLICATE)
-    return r[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0].astype(np.float32)
 
 
 def tracked_pass(frame, cal, app, prior, before, ex) -> tuple[Detection, float] | None:
@@ -350,7 +331,7 @@ def tracked_pass(frame, cal, app, prior, before, ex) -> tuple[Detection, float] 
     hp = cal is not None and all(map(math.isfinite, cal.pins_px.ravel().tolist()))
     pins = cal.pins_px if hp else _NO_PINS
     rp = cal.pin_radius_px if hp and math.isfinite(cal.pin_radius_px) else 0.0
-    (band, Bo, a_min, reach, tol0, stable_lim, hw, (j0, w0, w1), pad, thr, base,
+    (band, Bo, a_min, reach, tol0, stable_lim, hw, (j0, w0, w1), thr, base,
      wpx) = _app_consts(app)
     Ppk = np.stack([f.packed for f in br[:4]])
     h, w = frame.shape[:2]
@@ -361,7 +342,7 @@ def tracked_pass(frame, cal, app, prior, before, ex) -> tuple[Detection, float] 
     if status:
         return None
     x0, y0, x1, y1 = roi.tolist()
-    r = _ridge_roi(frame, app, x0, y0, x1, y1, pad)
+    r, _, _ = ridge_image(frame, app, (x0, y0, x1, y1))
     v = cv2.remap(r, X, Y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=base)
     n_k = tuple(n_k[:K].tolist())
     n_a = max(n_k)
