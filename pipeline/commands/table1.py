@@ -98,23 +98,14 @@ def find_example(data_dir: Path, solution: str) -> dict:
     return {"dir": d, "video": video, "csv": csv, "truth": truth}
 
 
-def _run_args(path: Path, gamma_eq: float, d1_m: float) -> argparse.Namespace:
-    """The options ``foamt1 run PATH --gamma-eq G --d1 D1`` would get (all defaults)."""
-    from . import run as run_cmd
+def _load(path: Path, workdir: Path, d1_m: float):
+    """(table, meta, overlay_png, notes) via :func:`pipeline.inputs.load_input`, the loader of
+    ``foamt1 run``, with its defaults: a bundled video goes through exactly the stage one a
+    user's video would."""
+    from ..inputs import load_input
 
-    p = argparse.ArgumentParser()
-    run_cmd.configure(p)
-    return p.parse_args([str(path), "--gamma-eq", repr(gamma_eq), "--d1", repr(d1_m),
-                         "-o", "unused"])
-
-
-def _load(path: Path, workdir: Path, gamma_eq: float, d1_m: float):
-    """(table, meta, overlay_png, notes, run options) via the loader of ``foamt1 run``, so a
-    video goes through exactly the stage one a user's video would."""
-    from .run import _load as run_load
-
-    ns = _run_args(path, gamma_eq, d1_m)
-    return (*run_load(str(path), ns, str(workdir)), ns)
+    got = load_input(path, workdir=workdir, d1_m=d1_m)
+    return got.table, got.meta, got.overlay, list(got.notes)
 
 
 def extraction_error(table, truth_csv: Path) -> dict:
@@ -155,13 +146,13 @@ def run_solution(ex: dict, solution: str, *, input_kind: str, method: str, conf:
 
     from ..errors import InputError
     from ..fit import fit_l1
+    from ..inputs import device_geometry
     from ..tables import Table1Entry
-    from .run import _geometry
 
     paper = units.PAPER_TABLE_I[solution]
     src = ex["video"] if input_kind == "video" else ex["csv"]
-    table, meta, overlay, notes, ns = _load(src, workdir, paper["gamma_eq"], paper["d1"])
-    d1, w = _geometry(ns, meta, str(src))
+    table, meta, overlay, notes = _load(src, workdir, paper["d1"])
+    d1, w = device_geometry(meta, d1_m=paper["d1"], where=str(src))
     common = dict(gamma_eq=paper["gamma_eq"], d1_m=d1, w=w, criterion=paper["criterion"],
                   cache_dir=cache_dir, where=str(src), weights=weights)
     fit = fit_l1(table, model="vfst", method=method, conf=conf, region_n=region_n,
