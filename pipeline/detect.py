@@ -50,7 +50,11 @@ _PRE_V = (0, 1, 0, 1)
 
 #: Flags that make a row not ``ok``.
 BAD_FLAGS = frozenset({"no_films", "no_vertex", "pre_t1", "lost", "out_of_frame", "blur",
-                       "low_contrast", "pins_moved", "unreadable"})
+                       "low_contrast", "pins_moved", "unreadable", "uncertain"})
+#: ``uncertain``: the vertex fits' own 1-sigma error of l1 above this (px). On the benchmark
+#: videos it stays below 0.25 px in every frame; a frame far above it has vertices the fits do
+#: not pin down (e.g. a piece of the wrong film in a window) and is not used
+UNCERTAIN_PX = 1.0
 
 
 # --------------------------------------------------------------------------- data types
@@ -1658,7 +1662,8 @@ def _prior_from_detection(prior: Detection, before: Detection | None, app: Appea
         tang.append(f._tangent_xy(a))
         curv.append(f._floats[6])  # coef[2]
     tang, curv = np.array(tang), np.array(curv)
-    if before is None or not before.found:
+    if before is None or not before.found or before.phase != prior.phase:
+        # (across the T1 the two frames' vertices are different points: no motion to add)
         move = 0.0
     else:
         d = (prior.vertices - before.vertices).tolist()
@@ -2126,6 +2131,8 @@ def _finish(V, V_pred, cov, fits, central, phase, app, ex, h, w) -> Detection:
     if phase == "post":
         if central is None:
             flags.append("short_l1")
+        if err > UNCERTAIN_PX:
+            flags.append("uncertain")
         # (every field given: the frozen dataclass's __init__ costs ~5 us a frame)
         det = object.__new__(Detection)
         det.__dict__.update(phase="post", vertices=V, vertex_cov=cov, l1_px=Lc, l1_arc_px=arc,

@@ -290,13 +290,17 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
             t1 = find_t1(np.array(idxs), phase, signed)
         except T1NotFound as exc:
             raise InputError(f"no T1 found ({exc})", where=src,
-                             fix="give the frame of the T1 with --t1-frame N") from None
+                             fix="give the frame of the T1 with --t1-frame N (negative if it "
+                             "happened before the first frame)") from None
     t1_time_s = t1.time_frames / fps
     # --- table
     table = _build_table(idxs, rows_det, pins_flags, cal, fps, t1)
     n_ok = int(table["ok"].sum())
     msg = (f"{len(table)} frames read, {n_ok} with l1; T1 at frame {t1.frame} "
            f"({t1.method}, t = {t1_time_s:.6g} s from frame 0)")
+    if t1.n_gap:
+        msg += (f"; {t1.n_gap} frame(s) just before it could not be measured: the T1 instant "
+                f"is interpolated across them (give --t1-frame if you know it)")
     if stopped_at is not None:
         msg += f"; reading stopped at frame {stopped_at} of {n_total} ({stop_reason})"
     synthetic = None
@@ -309,6 +313,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     meta = {
         "px_per_m": cal.px_per_m, "d1_m": cal.d1_m, "d2_m": cal.d2_m, "w": cal.w, "fps": fps,
         "t1_frame": int(t1.frame), "t1_time_s": t1_time_s, "t1_method": t1.method,
+        "t1_gap_frames": int(t1.n_gap),
         "source": src, "grey_source": frames.grey_source, "n_frames": int(len(table)),
         "n_frames_expected": int(stop - start),
         "first_frame": int(start), "stopped_at": stopped_at, "stop_reason": stop_reason,

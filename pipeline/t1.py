@@ -4,10 +4,13 @@ The detector's ``signed_l1_px`` (from the four lateral films alone) is negative 
 central film exists and positive once the new film l1 does; it crosses zero at the four-fold
 vertex. The T1 frame is the first frame of the final run of post-T1 frames (isolated glitches
 tolerated), and the sub-frame instant is the zero crossing of ``signed_l1_px`` interpolated
-linearly between the last pre-T1 and the first post-T1 frame. A video that starts at the T1
-(no pre-T1 frame) gets the instant by extrapolating the first post-T1 lengths back to zero,
-limited to one frame interval; one that starts long after it has no detectable T1
-(:class:`T1NotFound`) — give the frame by hand (``--t1-frame``).
+linearly between the last pre-T1 and the first post-T1 frame (across the frames between them
+if some could not be measured: :attr:`T1Estimate.n_gap` says how many). A video that starts at
+the T1 (no pre-T1 frame) gets the instant by extrapolating the first post-T1 lengths back to
+zero, limited to one frame interval; one that starts after it (the extrapolation reaches back
+more than :data:`MAX_BACK_FRAMES` frames, or the first length is already a large fraction of
+the last ones) has no detectable T1 (:class:`T1NotFound`) — give the frame by hand
+(``--t1-frame``, negative if the T1 happened before the first frame).
 """
 
 from __future__ import annotations
@@ -20,6 +23,13 @@ import numpy as np
 
 class T1NotFound(ValueError):
     """No T1 in the data (message says why)."""
+
+
+#: a video without pre-T1 frames whose first lengths extrapolate back to zero more than this many
+#: frames before its first frame starts after the T1 (the extrapolation from the first three
+#: lengths reaches ~1.9 frames back on a video that starts at the T1: the new film's growth
+#: slows down, so a straight line through its first lengths overshoots)
+MAX_BACK_FRAMES = 2.5
 
 
 @dataclass(frozen=True)
@@ -37,6 +47,9 @@ class T1Estimate:
         ``"zero-crossing"``, ``"extrapolated"`` (video starts at the T1) or ``"manual"``.
     n_pre, n_post : int
         Frames classified before / after the T1.
+    n_gap : int
+        Frames between the last pre-T1 and the first post-T1 frame that could not be classified
+        (zero-crossing interpolated across them; the instant is less certain).
     """
 
     frame: int
@@ -44,13 +57,13 @@ class T1Estimate:
     method: str
     n_pre: int = 0
     n_post: int = 0
+    n_gap: int = 0
 
 
 def manual_t1(frame: int) -> T1Estimate:
-    """The T1 at a given frame (``--t1-frame``): t_s = 0 exactly at that frame."""
+    """The T1 at a given frame (``--t1-frame``): t_s = 0 exactly at that frame. Negative for a
+    video that starts after the T1 (``-3``: three frame intervals before frame 0)."""
     f = int(frame)
-    if f < 0:
-        raise ValueError(f"t1 frame must be >= 0, got {frame!r}")
     return T1Estimate(frame=f, time_frames=float(f), method="manual")
 
 
@@ -116,9 +129,11 @@ def find_t1(frames, phase, signed_l1_px, *, min_post: int = 3, glitch_frac: floa
             tc = fp + (0.0 - sp) / (sf - sp) * (f - fp)
         else:
             tc = float(f)
-        tc = float(np.clip(tc, max(fp, f - 1), f))
-        return T1Estimate(frame=f, time_frames=tc, method="zero-crossing", n_pre=n_pre,
-                          n_post=n_post_total)
+        # frames between fp and f not measured: the crossing may be anywhere in that gap
+        tc = float(np.clip(tc, fp, f))
+        return T1Estimate(frame=max(fp + 1, math.ceil(tc)), time_frames=tc,
+                          method="zero-crossing", n_pre=n_pre, n_post=n_post_total,
+                          n_gap=f - fp - 1)
     # no pre-T1 frame: the video must start at the T1
     first = s[idx[f_pos]]
     tail = s[idx[post]][-max(3, n_post_total // 10):]
@@ -133,6 +148,10 @@ def find_t1(frames, phase, signed_l1_px, *, min_post: int = 3, glitch_frac: floa
     sl = s[idx[f_pos:f_pos + k]]
     slope = np.polyfit(fr, sl, 1)[0] if k >= 2 else math.nan
     tc = f - first / slope if slope > 0 else float(f)
+    if tc < f - MAX_BACK_FRAMES:
+        raise T1NotFound(
+            f"the video starts after the T1 (its first new-film lengths extrapolate back to zero "
+            f"{f - tc:.1f} frames before frame {f})")
     tc = float(np.clip(tc, f - 1, f))
     return T1Estimate(frame=f, time_frames=tc, method="extrapolated", n_pre=0,
                       n_post=n_post_total)

@@ -37,7 +37,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--save-calibration", default=None, metavar="FILE",
                         help="write the calibration used (first input) to FILE")
     parser.add_argument("--t1-frame", type=int, default=None,
-                        help="frame of the T1 (t = 0 there) instead of detecting it")
+                        help="frame of the T1 (t = 0 there) instead of detecting it; negative if "
+                        "the video starts after the T1 (-3: three frames before frame 0)")
     parser.add_argument("--fixed-side", default="left", choices=["left", "right", "top", "bottom"],
                         help="image side of the fixed pin pair (default left)")
     parser.add_argument("--device-frame", default="auto",

@@ -41,7 +41,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=float, default=None,
                         help="frame rate for video/frame input (default: the container's)")
     parser.add_argument("--t1-frame", dest="t1_frame", type=int, default=None,
-                        help="frame of the T1 for video input (default: detected)")
+                        help="frame of the T1 for video input (default: detected; negative if "
+                        "the video starts after the T1)")
     parser.add_argument("--px-per-m", dest="px_per_m", type=float, default=None,
                         help="scale for an l1_px column, pixels per metre")
     parser.add_argument("--criterion", type=float, default=0.99,

@@ -124,6 +124,31 @@ def test_video_starting_long_after_t1_asks_for_t1_frame():
     assert res.table.ok.all()
 
 
+def test_relaxation_within_a_frame_gives_no_wrong_ok_row(tmp_path):
+    """The new film grows to its plateau within ~1 frame (tau = 0.7 frame), MJPG. The frame
+    after the first post-T1 one used to get a search band widened by the pre -> post "vertex
+    motion" (two different pairs of points), accepted a vertex 24 px from the prediction and
+    gave an ok row 82 px short (found by the session-6 audit). The band now gets no motion term
+    across the T1, and a frame whose fits leave l1 uncertain by > 1 px is not ok."""
+    import cv2
+
+    fps = 500.0
+    t = (np.arange(150) + 0.37) / fps
+    truth, fr = sy.render_frames(sy.demo_shapes(tau_s=0.0014, bow=0.08), t, fps=fps,
+                                 pre_t1_s=10 / fps, seed=7)
+    path = tmp_path / "fast_relaxation_synthetic.avi"
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps,
+                         (fr.shape[2], fr.shape[1]), True)
+    for f in fr:
+        vw.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
+    vw.release()
+    res = extract(path, keep_detections=False)
+    m = res.table.merge(truth[["frame", "l1_px"]], on="frame", suffixes=("", "_true"))
+    ok = m[m["ok"]]
+    assert len(ok) >= 145
+    assert np.max(np.abs(ok["l1_px"] - ok["l1_px_true"])) < 0.5
+
+
 def test_small_pins_fast_rod_are_refound():
     """Sliding pins moving more than their radius per frame before the T1 (small pins, fast
     rod): they are found again, the post-T1 frames are all measured."""
@@ -295,18 +320,20 @@ def test_no_thread_left_when_a_video_has_no_pins(tmp_path):
 #: that found no disc counted as settled: BLG at frame 3 of 60) and (2) the last frame's pins
 #: followed from the first frame's (:func:`pipeline.calibrate.find_pins_again`, within
 #: 1e-4 px of a fresh detection here): l1 by 1e-5 px on average per row (max 1e-3 px SDS,
-#: 0.04 px in one BLG frame), T1 times by < 4e-10 s.
+#: 0.04 px in one BLG frame), T1 times by < 4e-10 s; in session 6 by the search band of the
+#: second post-T1 frame without the meaningless pre -> post "motion" term (SDS: its frame 26
+#: re-traced, 0.08 px; every later row by ~1e-4 px through the tracking chain).
 #: Keyed by the first 16 hex digits of the video's sha256 (a re-rendered video is skipped).
 _BUNDLED_TABLES = {
     "sds": ("020672f2e5ac44a6", dict(n=337, n_ok=312, t1_frame=25,
-                                     t1_time_s=0.024047650601821128, l1=64819.07693447664,
-                                     l1_f=12063572.08515005, xy=261455.87146252394,
-                                     arc=64819.080071993994, err=7.63993059355554,
+                                     t1_time_s=0.024047650601821128, l1=64818.99791861401,
+                                     l1_f=12063570.478122225, xy=261455.8899837624,
+                                     arc=64819.0007415314, err=7.634964549466707,
                                      old=476.7290095777818)),
     "blg": ("b27f82922e5a652a", dict(n=1454, n_ok=1394, t1_frame=60,
-                                     t1_time_s=0.11811990681133132, l1=283805.6702310764,
-                                     l1_f=226606028.90081388, xy=1165842.408802709,
-                                     arc=283805.7548006985, err=38.995199499685214,
+                                     t1_time_s=0.11811990681133132, l1=283805.6470718917,
+                                     l1_f=226606019.21441725, xy=1165842.3860814967,
+                                     arc=283805.73180559627, err=38.994259347213045,
                                      old=1147.247049998582)),
 }
 

@@ -61,5 +61,33 @@ def test_video_starting_late_has_no_t1():
 def test_manual():
     t = manual_t1(17)
     assert (t.frame, t.time_frames, t.method) == (17, 17.0, "manual")
-    with pytest.raises(ValueError):
-        manual_t1(-1)
+    # a video that starts after the T1: the T1 before its first frame
+    assert manual_t1(-3).time_frames == -3.0
+
+
+def test_unmeasured_frames_before_the_first_post_frame_are_interpolated_across():
+    # frames 9-14 could not be measured (overexposed, say); the crossing is at 11.5, not in
+    # the last interval before the first post frame 15 (the old clip put it at 14.x)
+    f = np.arange(40)
+    s = 4.0 * (f - 11.5)
+    ph = np.where(s > 0, "post", "pre").astype(object)
+    ph[9:15] = "none"
+    s[9:15] = np.nan
+    t1 = find_t1(f, ph, s)
+    assert t1.time_frames == pytest.approx(11.5)
+    assert t1.frame == 12 and t1.n_gap == 6
+    # no gap: as before
+    assert find_t1(*_series(10, 30)[:3]).n_gap == 0
+
+
+def test_video_starting_a_few_frames_after_t1_is_refused():
+    # the new film grows like sqrt(t) after the T1 at frame -3 (the video starts 3 frames late):
+    # a straight line through the first lengths reaches back 2.5+ frames -> no T1 found
+    f = np.arange(40)
+    s = 20.0 * np.sqrt(f + 3.0)
+    with pytest.raises(T1NotFound, match="starts after the T1"):
+        find_t1(f, np.array(["post"] * 40), s)
+    # the same growth starting 0.4 frame after the T1 is accepted (within one frame)
+    s = 20.0 * np.sqrt(f + 0.4)
+    t1 = find_t1(f, np.array(["post"] * 40), s)
+    assert t1.method == "extrapolated" and -1.0 <= t1.time_frames <= 0.0
