@@ -139,8 +139,6 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         calibrate_frame,
         calibration_from_pins,
         find_pins_again,
-        pins_settled,
-        track_pins,
     )
     from .detect import estimate_appearance
     from .frames import ArrayFrames, FrameSequence, open_frames
@@ -170,6 +168,8 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         # --- calibration (pins at their final place: reference frames at the end)
         moving = False
         pins0 = None
+        warnings: list[str] = []
+        used = [start]  # the frame the pins were calibrated from
         # the last readable frame (pins at their final place); a truncated video is probed
         # backwards. Seeking costs as much as decoding ~16 frames (6-10 ms for 640x480
         # mp4v): it runs in a thread while the first frame's pins are measured here.
@@ -210,6 +210,23 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                                                    where=f"frame {last_i}")
                 except InputError as exc:
                     err = err or exc
+            if cal_last is None and last_i > start:
+                # no pins in the last frame (dark, occluded, out of focus): earlier frames,
+                # read with the decoding thread stopped (they share the reader)
+                gen.close()
+                hit = _pins_further_back(frames, start, last_i, d1_m, device_frame,
+                                         fixed_side)
+                gen = frames.iter_frames(start, stop, prefetch=_prefetch(first))
+                head = next(gen, None)
+                if hit is not None:
+                    cal_last, last_img, last_i = hit
+                elif cal_first is not None:
+                    warnings.append(
+                        f"pins found in frame {start} only (not in frame {last_i} nor in "
+                        f"earlier frames near the end): calibrated from frame {start}; if the "
+                        f"sliding pins move during the video, d2 and w are those of frame "
+                        f"{start} and their motion is not tracked — check the overlay, or "
+                        f"give --d2 / the calibration of a good frame")
             base = cal_last or cal_first
             if base is None:
                 raise InputError(err.what, where=f"{src} {err.where}", fix=err.fix)
@@ -228,47 +245,46 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         ref_img = last_img if last_img is not None else first
         app = estimate_appearance(ref_img, cal)
         # --- detection loop
-        from .detect import detect_frame
-
-        rows_det, idxs, pins_flags = [], [], []
-        prior = before = None
-        P = pins0 if moving else None
-        P_prev = None
         it = gen if head is None else itertools.chain([head], gen)
         if progress:
             from tqdm.auto import tqdm
 
             it = tqdm(it, total=stop - start, desc=Path(src).name, unit="frame", leave=False,
                       mininterval=0.25)
-        for i, img in it:
-            flag_pins = False
-            if P is not None:
-                # settled at the calibrated place? (sliding pins re-centred from there; asked
-                # in every frame: a track that drifted off the pins is caught here)
-                if pins_settled(img, cal.pins_px, cal.pin_radius_px, which=(2, 3)):
-                    P = P_prev = None
-                else:
-                    guess = P if P_prev is None else P + (P - P_prev)
-                    # only the sliding pair moves; the fixed pins stay where they were found
-                    P_prev, P = P, track_pins(img, guess, cal.pin_radius_px, n_iter=1,
-                                              which=(2, 3))
-                    flag_pins = True
-                    if np.max(np.linalg.norm(P - guess, axis=1)) > cal.pin_radius_px:
-                        # lost (fast rod, small pins): find them again
-                        try:
-                            P = calibrate_frame(img, cal.d1_m, mode="similarity",
-                                                fixed_side=fixed_side).pins_px
-                        except InputError:
-                            P = cal.pins_px.copy()
-                        P_prev = None
-            det = detect_frame(img, cal, app, prior, before, pins_px=P)
-            rows_det.append(det)
-            idxs.append(i)
-            pins_flags.append(flag_pins)
-            if det.found:
-                before, prior = prior, det
-            else:
-                before = prior = None
+        rows_det, idxs, pins_flags, pins_seen = _detect_all(it, cal, app, pins0 if moving
+                                                            else None, fixed_side)
+        rest = _rest_place(rows_det, idxs, pins_flags, pins_seen, cal)
+        if rest is not None and frames.stopped_at is None:
+            # most post-T1 frames show the sliding pins at rest away from their calibrated
+            # place (last frame blurred, or the rod moved again at the end): calibrate where
+            # they rest and detect again
+            gen.close()
+            try:
+                img = frames[rest]
+                cal2 = calibrate_frame(img, cal.d1_m, mode=device_frame, fixed_side=fixed_side,
+                                       where=f"frame {rest}")
+            except InputError:
+                cal2 = None
+            if cal2 is not None and np.max(np.linalg.norm(
+                    cal2.pins_px[2:] - pins_seen[idxs.index(rest)][2:], axis=1)) < 1.0:
+                warnings.append(
+                    f"the sliding pins rest in most post-T1 frames away from where they are in "
+                    f"frame {used[0]} (blurred there, or the rod moved again at the end): "
+                    f"calibrated from frame {rest}, where they rest")
+                cal = calibration_from_pins(
+                    cal2.pins_px, cal.d1_m, mode=device_frame, image_shape=first.shape[:2],
+                    pin_radius_px=cal2.pin_radius_px,
+                    source=f"pins detected in {src}, frame {rest}")
+                app = estimate_appearance(img, cal)
+                moving = pins0 is not None and bool(
+                    np.max(np.linalg.norm(cal.pins_px - pins0, axis=1)) > 0.5)
+                gen = frames.iter_frames(start, stop, prefetch=_prefetch(first))
+                it = gen
+                if progress:
+                    it = tqdm(it, total=stop - start, desc=Path(src).name + " (again)",
+                              unit="frame", leave=False, mininterval=0.25)
+                rows_det, idxs, pins_flags, _ = _detect_all(it, cal, app, pins0 if moving
+                                                            else None, fixed_side)
         stopped_at = frames.stopped_at
         stop_reason = frames.stop_reason
     finally:
@@ -298,6 +314,8 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     n_ok = int(table["ok"].sum())
     msg = (f"{len(table)} frames read, {n_ok} with l1; T1 at frame {t1.frame} "
            f"({t1.method}, t = {t1_time_s:.6g} s from frame 0)")
+    for w_ in warnings:
+        msg += f"; WARNING: {w_}"
     if t1.n_gap:
         msg += (f"; {t1.n_gap} frame(s) just before it could not be measured: the T1 instant "
                 f"is interpolated across them (give --t1-frame if you know it)")
@@ -323,11 +341,83 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         "calibration": cal.to_dict(), "appearance": asdict(app),
         "options": {"fixed_side": fixed_side, "device_frame": device_frame,
                     "t1_frame_manual": t1_frame, "start": start, "stop": stop},
-        "synthetic": synthetic, "foamt1_version": __version__, "message": msg,
+        "synthetic": synthetic, "foamt1_version": __version__, "warnings": warnings,
+        "message": msg,
     }
     return ExtractionResult(table=table, meta=meta, calibration=cal, appearance=app,
                             detections=tuple(rows_det) if keep_detections else (), t1=t1,
                             stopped_at=stopped_at, message=msg)
+
+
+def _detect_all(it, cal, app, pins0, fixed_side: str):
+    """Detect every frame of ``it`` (``(index, frame)`` pairs), tracking the sliding pins from
+    ``pins0`` (None: at the calibrated place throughout) until they settle at the calibrated
+    place. Returns the detections, frame indices, ``pins_moved`` flags and the pins used per
+    frame (None where the calibration's)."""
+    from .calibrate import calibrate_frame, pins_settled, track_pins
+    from .detect import detect_frame
+
+    rows_det, idxs, pins_flags, pins_seen = [], [], [], []
+    prior = before = None
+    P = pins0
+    P_prev = None
+    for i, img in it:
+        flag_pins = False
+        if P is not None:
+            # settled at the calibrated place? (sliding pins re-centred from there; asked in
+            # every frame: a track that drifted off the pins is caught here)
+            if pins_settled(img, cal.pins_px, cal.pin_radius_px, which=(2, 3)):
+                P = P_prev = None
+            else:
+                guess = P if P_prev is None else P + (P - P_prev)
+                # only the sliding pair moves; the fixed pins stay where they were found
+                P_prev, P = P, track_pins(img, guess, cal.pin_radius_px, n_iter=1,
+                                          which=(2, 3))
+                flag_pins = True
+                if np.max(np.linalg.norm(P - guess, axis=1)) > cal.pin_radius_px:
+                    # lost (fast rod, small pins): find them again
+                    try:
+                        P = calibrate_frame(img, cal.d1_m, mode="similarity",
+                                            fixed_side=fixed_side).pins_px
+                    except InputError:
+                        P = cal.pins_px.copy()
+                    P_prev = None
+        det = detect_frame(img, cal, app, prior, before, pins_px=P)
+        rows_det.append(det)
+        idxs.append(i)
+        pins_flags.append(flag_pins)
+        pins_seen.append(P)
+        if det.found:
+            before, prior = prior, det
+        else:
+            before = prior = None
+    return rows_det, idxs, pins_flags, pins_seen
+
+
+def _rest_place(dets, idxs, pins_flags, pins_seen, cal, *, tol_px: float = 0.5,
+                away_px: float = 0.3, min_fraction: float = 0.5) -> int | None:
+    """A frame where the sliding pins rest, if they rest away from the calibrated place (by
+    more than ``away_px``, the tolerance of :func:`pipeline.calibrate.pins_settled`) in at
+    least ``min_fraction`` of the post-T1 frames (tracked positions within ``tol_px`` of the
+    median of the flagged frames' positions); None if they settle there as they should.
+    """
+    post = [r for r, d in enumerate(dets) if d.phase == "post"]
+    if len(post) < 5:
+        return None
+    flagged = [r for r in post if pins_flags[r] and pins_seen[r] is not None]
+    if len(flagged) < min_fraction * len(post):
+        return None
+    S = np.stack([pins_seen[r][2:].ravel() for r in flagged])
+    med = np.median(S, axis=0)
+    near = np.max(np.abs(S - med), axis=1) < tol_px
+    if near.sum() < min_fraction * len(post):
+        return None
+    if np.max(np.linalg.norm(med.reshape(2, 2) - cal.pins_px[2:], axis=1)) < away_px:
+        return None
+    cand = [r for r, k in zip(flagged, near.tolist(), strict=True) if k]
+    # the one nearest the median
+    d = [float(np.max(np.abs(pins_seen[r][2:].ravel() - med))) for r in cand]
+    return int(idxs[cand[int(np.argmin(d))]])
 
 
 class _LastFrame(threading.Thread):
@@ -359,6 +449,28 @@ class _LastFrame(threading.Thread):
         if self.exc is not None:
             raise self.exc
         return self.img, self.i
+
+
+def _pins_further_back(frames, start: int, last_i: int, d1_m: float, device_frame: str,
+                       fixed_side: str):
+    """``(calibration, frame, index)`` from the first of the frames at 90, 75, 50 and 25 % of
+    ``start..last_i`` (then 2 and 5 frames before ``last_i``) whose pins are found, or None."""
+    from .calibrate import calibrate_frame
+
+    tried = set()
+    cands = [last_i - 2, last_i - 5] + [start + int(round(f * (last_i - start)))
+                                        for f in (0.9, 0.75, 0.5, 0.25)]
+    for i in cands:
+        if i <= start or i in tried:
+            continue
+        tried.add(i)
+        try:
+            img = frames[i]
+            return calibrate_frame(img, d1_m, mode=device_frame, fixed_side=fixed_side,
+                                   where=f"frame {i}"), img, i
+        except InputError:
+            continue
+    return None
 
 
 def _prefetch(frame: np.ndarray, budget_bytes: int = 64 << 20) -> int:

@@ -149,6 +149,64 @@ def test_relaxation_within_a_frame_gives_no_wrong_ok_row(tmp_path):
     assert np.max(np.abs(ok["l1_px"] - ok["l1_px_true"])) < 0.5
 
 
+@pytest.fixture(scope="module")
+def moving_rod_frames():
+    """10 pre-T1 frames with the sliding pins pushed, then 40 post-T1 frames (SYNTHETIC)."""
+    t = (np.arange(40) + 0.37) / FPS
+    truth, fr = sy.render_frames(sy.demo_shapes(tau_s=0.02, bow=0.08), t, fps=FPS,
+                                 pre_t1_s=10 / FPS, width_px=400, seed=3)
+    return truth, fr
+
+
+@pytest.mark.parametrize("spoil", ["black", "occluded"])
+def test_unusable_last_frame_calibrates_from_an_earlier_one(moving_rod_frames, spoil):
+    """No pins in the last frame: the pins come from a frame shortly before it, not from frame
+    0 (where the sliding pins have not been pushed yet: w was 8.7 % off, silently, and their
+    motion went unflagged)."""
+    truth, fr = moving_rod_frames
+    fr = fr.copy()
+    if spoil == "black":
+        fr[-1] = 0
+    else:  # a hand over the sliding pins
+        fr[-1, :, fr.shape[2] // 2:] = fr[-1].min()
+    res = extract(fr, fps=FPS)
+    assert res.calibration.w == pytest.approx(math.sqrt(3.0), rel=1e-3)
+    assert res.meta["warnings"] == []
+    pre = res.table["frame"] < 10
+    assert res.table.loc[pre, "flags"].str.contains("pins_moved").sum() >= 8
+    assert res.table.loc[~pre, "ok"].sum() >= 38
+
+
+def test_pins_found_only_in_frame_0_is_a_warning(moving_rod_frames):
+    truth, fr = moving_rod_frames
+    cal = extract(fr, fps=FPS).calibration
+    fr = fr.copy()
+    r = int(2.5 * cal.pin_radius_px)
+    for x, y in cal.pins_px[2:].round().astype(int):  # sliding pins painted over after frame 0
+        fr[1:, y - r:y + r, x - r:x + r] = np.median(fr[-1])
+    res = extract(fr, fps=FPS)
+    assert any("frame 0 only" in w for w in res.meta["warnings"])
+    assert "WARNING" in res.message
+
+
+def test_sliding_pins_resting_away_from_the_last_frame_recalibrate(moving_rod_frames):
+    """The last frame smeared (the camera shaken while stopping): its sliding pins come out a
+    few tenths of a pixel off, so they never "settle" and every frame was flagged pins_moved
+    (no row ok). Now the place where they rest in most post-T1 frames is found, the video
+    calibrated there (with a warning) and detected again."""
+    import cv2
+
+    truth, fr = moving_rod_frames
+    fr = fr.copy()
+    k = np.full((1, 25), 1 / 25, np.float32)
+    fr[-1] = cv2.filter2D(fr[-1], -1, k)
+    res = extract(fr, fps=FPS)
+    assert res.calibration.w == pytest.approx(math.sqrt(3.0), rel=1e-3)
+    post = res.table["frame"] >= 10
+    assert res.table.loc[post, "ok"].mean() > 0.9
+    assert any("rest" in w for w in res.meta["warnings"])
+
+
 def test_small_pins_fast_rod_are_refound():
     """Sliding pins moving more than their radius per frame before the T1 (small pins, fast
     rod): they are found again, the post-T1 frames are all measured."""
