@@ -740,7 +740,16 @@ def detect_pins(frame: np.ndarray, *, r_min: float | None = None, r_max: float |
     r = C[list(best), 2]
     refined = [refine_pin(np.asarray(frame), P[i], r[i]) for i in range(4)]
     P = np.array([c for c, _ in refined])
-    radius = float(np.mean([rr for _, rr in refined]))
+    radii = [rr for _, rr in refined]
+    cut = _cut_by_border(P, radii, g.shape)
+    if cut is not None:
+        x, y = P[cut]
+        raise InputError(
+            f"a pin is cut by the image border (centre ({x:.1f}, {y:.1f}) px, radius "
+            f"{radii[cut]:.1f} px): its centre, and so the scale, cannot be measured",
+            where=where, fix="frame the camera so that the four pins are fully visible, or "
+            "give --scale PX_PER_M (and --d2) or --calibration FILE from another frame")
+    radius = float(np.mean(radii))
     return order_pins(P, fixed_side=fixed_side), radius
 
 
@@ -851,7 +860,22 @@ def find_pins_again(frame: np.ndarray, pins_px, radius_px: float, *,
     ordered = order_pins(out, fixed_side=fixed_side)
     if not np.array_equal(ordered, out):
         return None
+    if _cut_by_border(out, radii, img.shape) is not None:
+        return None
     return out, float(np.mean(radii))
+
+
+def _cut_by_border(P, radii, shape, margin_px: float = 0.5) -> int | None:
+    """Index of the first pin whose disc (centre +- radius) leaves the image by more than
+    ``margin_px``, or None: a pin cut by the border has no measurable centre (the half-disc
+    pulls the fitted centre inwards, ~1 % on the scale)."""
+    h, w = shape[:2]
+    for k, ((x, y), r) in enumerate(zip(np.asarray(P, float).tolist(),
+                                        np.asarray(radii, float).tolist(), strict=True)):
+        if (x - r < -margin_px or y - r < -margin_px or x + r > w - 1 + margin_px
+                or y + r > h - 1 + margin_px):
+            return k
+    return None
 
 
 def calibrate_frame(frame: np.ndarray, d1_m: float = 0.04, *, mode: str = "auto",

@@ -540,6 +540,7 @@ class ImageFolderFrames(FrameSequence):
             return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)]
 
         self.files = sorted(files, key=key)
+        _check_numbering(self.files, self.path)
         self.grey_source = "image files (colour converted with cv2.cvtColor)"
         self.fps = float(fps) if fps is not None else None
         first = self._load(0)
@@ -580,6 +581,31 @@ class ImageFolderFrames(FrameSequence):
             yield i, img
             if img is None:
                 return
+
+
+def _check_numbering(files: list[Path], folder: Path) -> None:
+    """Frame files numbered ``<prefix><n><suffix>`` (one prefix and suffix for all) must have
+    evenly stepped numbers (where at least 90 % of the steps are equal): frame times are the
+    files' positions / fps, so a missing run of files would silently shift every later time.
+    Other names are not checked."""
+    import re
+
+    m = [re.fullmatch(r"(.*?)(\d+)(\D*)", p.name) for p in files]
+    if len(files) < 3 or not all(m) or len({(x.group(1), x.group(3)) for x in m}) != 1:
+        return
+    n = np.array([int(x.group(2)) for x in m])
+    d = np.diff(n)
+    step = int(np.median(d))
+    bad = np.nonzero(d != step)[0]
+    # (numbers that are not frame counters, e.g. time stamps with jitter, are left alone)
+    if step > 0 and 0 < bad.size <= 0.1 * d.size:
+        k = int(bad[0])
+        raise InputError(
+            f"frame files are not evenly numbered: {files[k].name} is followed by "
+            f"{files[k + 1].name} (step {int(d[k])}, elsewhere {step}; {bad.size} such "
+            f"place(s)): missing frames would shift every later time",
+            where=str(folder), fix="restore the missing files, or extract the runs of "
+            "consecutive frames separately (move them to their own folders)")
 
 
 class ArrayFrames(FrameSequence):

@@ -207,6 +207,17 @@ def test_sliding_pins_resting_away_from_the_last_frame_recalibrate(moving_rod_fr
     assert any("rest" in w for w in res.meta["warnings"])
 
 
+def test_pins_cut_by_the_image_border_are_refused(moving_rod_frames):
+    """Half-discs at the border were taken as pins: scale 1.3 % off, w 1.71, no row ok and no
+    word why. Now a clear error naming the way out (--scale / --calibration)."""
+    truth, fr = moving_rod_frames
+    cal = extract(fr, fps=FPS).calibration
+    y_top = int(round(cal.pins_px[:, 1].min() - 0.4 * cal.pin_radius_px))
+    with pytest.raises(InputError, match="cut by the image border") as e:
+        extract(np.ascontiguousarray(fr[:, y_top:, :]), fps=FPS)
+    assert "--scale" in str(e.value)
+
+
 def test_small_pins_fast_rod_are_refound():
     """Sliding pins moving more than their radius per frame before the T1 (small pins, fast
     rod): they are found again, the post-T1 frames are all measured."""

@@ -327,3 +327,28 @@ def test_16bit_grey_video_keeps_its_depth(tmp_path, write_grey16):
         np.testing.assert_array_equal(v[3], src[3])
     with open_frames(p, grey="bgr") as v:
         assert v[0].dtype == np.uint8
+
+
+def test_frame_folder_with_missing_files_is_refused(tmp_path):
+    """frame_0060..0079 lost (a camera buffer segment): every later t_s would have been 20
+    frames off, silently. Evenly stepped numbers (every 10th frame saved) and names that are
+    not frame counters stay accepted."""
+    import cv2
+
+    img = np.full((40, 50), 128, np.uint8)
+    gap = tmp_path / "gap"
+    gap.mkdir()
+    for i in list(range(60)) + list(range(80, 100)):
+        cv2.imwrite(str(gap / f"frame_{i:04d}.png"), img)
+    with pytest.raises(InputError, match="frame_0059.png is followed by frame_0080.png"):
+        open_frames(gap, fps=100.0)
+    every10 = tmp_path / "every10"
+    every10.mkdir()
+    for i in range(0, 100, 10):
+        cv2.imwrite(str(every10 / f"f{i:05d}.png"), img)
+    assert len(open_frames(every10, fps=10.0)) == 10
+    stamps = tmp_path / "stamps"
+    stamps.mkdir()
+    for t in (1000, 1033, 1067, 1100, 1134, 1166, 1201):
+        cv2.imwrite(str(stamps / f"cam_{t}.png"), img)
+    assert len(open_frames(stamps, fps=30.0)) == 7
