@@ -48,18 +48,63 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
+#: written into every folder :func:`atomic_dir` creates: a folder holding it may be replaced
+MARKER = ".foamt1-output"
+#: files that mark a folder written by foamt1 before the marker existed (any one set suffices)
+_LEGACY_OUTPUTS = (("report.md", "params.json"), ("index.md", "index.html"), ("table1.md",),
+                   ("summary.md", "summary.csv"))
+
+
+def check_replaceable(path: str | os.PathLike) -> None:
+    """Raise :class:`~pipeline.errors.InputError` unless ``path`` may be replaced as a whole by
+    :func:`atomic_dir`: it does not exist, is an empty folder, or is a folder foamt1 wrote
+    (:data:`MARKER`, or the files of an older foamt1 output). Never the working directory or
+    a folder above it."""
+    from .errors import InputError
+
+    path = Path(path)
+    if not path.exists():
+        return
+    if not path.is_dir():
+        raise InputError("the output exists and is a file, not a folder", where=str(path),
+                         fix="give a folder name with -o")
+    here = Path.cwd().resolve()
+    full = path.resolve()
+    if full == here or full in here.parents:
+        raise InputError("the output folder is the current folder or holds it; foamt1 "
+                         "replaces its output folder as a whole", where=str(path),
+                         fix="give a new folder with -o, e.g. -o report")
+    entries = sorted(p.name for p in path.iterdir())
+    if not entries or MARKER in entries:
+        return
+    if any(all(f in entries for f in group) for group in _LEGACY_OUTPUTS):
+        return
+    shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
+    raise InputError(
+        f"the output folder exists and was not written by foamt1 ({len(entries)} "
+        f"entr{'y' if len(entries) == 1 else 'ies'}: {shown}); foamt1 replaces its output "
+        f"folder as a whole, so it will not write there", where=str(path),
+        fix="give a new or empty folder with -o, or move this one away first")
+
+
 @contextlib.contextmanager
 def atomic_dir(path: str | os.PathLike):
     """Yield a temporary directory; on success it replaces ``path`` in one rename.
 
     An existing ``path`` is moved aside first and deleted only after the new one is in place,
     so a failure at any point leaves either the old directory or the new one, never half.
+    Only a folder foamt1 wrote (or an empty one) is replaced (:func:`check_replaceable`,
+    checked before the work starts); the new folder carries :data:`MARKER`.
     """
     path = Path(path)
+    check_replaceable(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
     try:
         yield tmp
+        (tmp / MARKER).write_text("written by foamt1: foamt1 replaces this folder as a whole "
+                                  "when it writes here again\n", encoding="utf-8")
+        check_replaceable(path)  # (the folder may have changed while the work ran)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -68,9 +113,17 @@ def atomic_dir(path: str | os.PathLike):
         if sub.is_dir():
             _default_mode(sub, directory=True)
     old = None
-    if path.exists():
-        old = Path(tempfile.mkdtemp(prefix=f".{path.name}.old-", dir=path.parent))
-        os.replace(path, old / "d")
-    os.replace(tmp, path)
+    try:
+        if path.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.old-", dir=path.parent))
+            os.replace(path, old / "d")
+        os.replace(tmp, path)
+    except BaseException:
+        if old is not None and (old / "d").exists() and not path.exists():
+            os.replace(old / "d", path)  # put the old folder back
+        shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        raise
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)

@@ -35,7 +35,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--calibration", default=None, metavar="FILE",
                         help="calibration JSON (from --save-calibration, or an l1 sidecar)")
     parser.add_argument("--save-calibration", default=None, metavar="FILE",
-                        help="write the calibration used (first input) to FILE")
+                        help="write the calibration used (of the first input extracted) to FILE")
     parser.add_argument("--t1-frame", type=int, default=None,
                         help="frame of the T1 (t = 0 there) instead of detecting it; negative if "
                         "the video starts after the T1 (-3: three frames before frame 0)")
@@ -101,8 +101,13 @@ def run(args: argparse.Namespace) -> int:
         out = out / f"{inputs[0].stem if inputs[0].suffix else inputs[0].name}.csv"
     rows = []
     n_fail = 0
+    names_seen: set[str] = {"summary"}
+    saved_cal = False
     for inp in inputs:
         name = inp.stem if inp.suffix else inp.name
+        while name in names_seen:  # (two inputs called run.avi in different folders)
+            name += "_"
+        names_seen.add(name)
         csv = out / f"{name}.csv" if several else out
         ov = None
         if args.overlay is not None:
@@ -120,8 +125,9 @@ def run(args: argparse.Namespace) -> int:
             if not isinstance(exc, InputError):
                 log.debug("traceback", exc_info=True)
             continue
-        if args.save_calibration and len(rows) == 0:
+        if args.save_calibration and not saved_cal:  # (the first input that worked)
             res.calibration.save(args.save_calibration)
+            saved_cal = True
         log.info("%s: %s", inp, res.message)
         print(f"{inp}: {res.message} -> {csv}", file=sys.stderr)
         rows.append({"input": str(inp), "status": "ok", "csv": str(csv),

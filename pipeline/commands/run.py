@@ -82,7 +82,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--region-n", type=int, default=9, help="profile grid points per axis")
     parser.add_argument("--cache-dir", default=".foamt1-cache",
                         help="simulation cache (default .foamt1-cache; 'none' to disable)")
-    parser.add_argument("-o", "--outdir", required=True, help="output directory")
+    parser.add_argument("-o", "--outdir", required=True,
+                        help="output folder: replaced as a whole when the run ends (an "
+                        "existing folder foamt1 did not write is refused, never overwritten)")
 
 
 def _sim_params(args) -> dict:
@@ -119,6 +121,10 @@ def _compare_models(args) -> list[str]:
     return [m.strip() for m in c.split(",") if m.strip() and m.strip() != args.model.lower()]
 
 
+class _KeepOld(Exception):
+    """A single input failed: the previous report in the output folder stays as it was."""
+
+
 def run(args: argparse.Namespace) -> int:
     import logging
     import tempfile
@@ -128,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
     import pandas as pd
     from tqdm.auto import tqdm
 
-    from ..atomic import atomic_dir
+    from ..atomic import atomic_dir, check_replaceable
     from ..errors import InputError
     from ..fit import _check_positive, fit_global, fit_l1
     from ..report import write_report
@@ -145,85 +151,98 @@ def run(args: argparse.Namespace) -> int:
     single = len(args.inputs) == 1 and not args.global_fit
     rows, loaded = [], []
     outdir = Path(args.outdir)
-    with tempfile.TemporaryDirectory() as work, atomic_dir(outdir) as tmp:
-        names_seen: set[str] = set()
-        for path in tqdm(args.inputs, desc="inputs", disable=single):
-            name = Path(path).stem
-            while name in names_seen:
-                name += "_"
-            names_seen.add(name)
-            row = {"input": str(path), "name": name, "status": "failed", "message": ""}
-            try:
-                table, meta, overlay, notes = _load(path, args, work)
-                d1, w = _geometry(args, meta, str(path))
-                common = dict(gamma_eq=args.gamma_eq, d1_m=d1, w=w, l0=args.l0,
-                              criterion=args.criterion, sim_params=sim_params,
-                              cache_dir=cache, where=str(path),
-                              t0_window_s=args.t0_window_s,
-                              weights=getattr(args, "weights", "uniform"))
-                res = fit_l1(table, model=args.model, method=args.method,
-                             conf=not args.no_conf, region_n=args.region_n, progress=True,
-                             **common)
-                comps = []
-                for m in compare:
-                    try:
-                        comps.append(fit_l1(table, model=m, method="joint", conf=False,
-                                            **common))
-                    except InputError as exc:
-                        notes.append(f"comparison with {m} not run: {exc}")
-                n_cl = int(getattr(args, "closure", 0) or 0)
-                if n_cl > 0 and res.success and "stage1" in meta:
-                    res = _with_closure(res, table, meta, path, common, args, n_cl,
-                                        Path(work) / f"{name}_closure")
-                if notes:
-                    from dataclasses import replace
+    check_replaceable(outdir)  # before the work: a folder that is not ours is never replaced
+    for path in args.inputs:
+        if outdir.resolve() in Path(path).resolve().parents:
+            raise InputError("the input is inside the output folder, which foamt1 replaces "
+                             "as a whole", where=str(path),
+                             fix="give an output folder of its own with -o")
+    keep_old = outdir.exists() and any(outdir.iterdir())
+    try:
+        with tempfile.TemporaryDirectory() as work, atomic_dir(outdir) as tmp:
+            # ("global" is the global fit's report folder)
+            names_seen: set[str] = {"global"} if args.global_fit else set()
+            for path in tqdm(args.inputs, desc="inputs", disable=single):
+                name = Path(path).stem
+                while name in names_seen:
+                    name += "_"
+                names_seen.add(name)
+                row = {"input": str(path), "name": name, "status": "failed", "message": ""}
+                try:
+                    table, meta, overlay, notes = _load(path, args, work)
+                    d1, w = _geometry(args, meta, str(path))
+                    common = dict(gamma_eq=args.gamma_eq, d1_m=d1, w=w, l0=args.l0,
+                                  criterion=args.criterion, sim_params=sim_params,
+                                  cache_dir=cache, where=str(path),
+                                  t0_window_s=args.t0_window_s,
+                                  weights=getattr(args, "weights", "uniform"))
+                    res = fit_l1(table, model=args.model, method=args.method,
+                                 conf=not args.no_conf, region_n=args.region_n, progress=True,
+                                 **common)
+                    comps = []
+                    for m in compare:
+                        try:
+                            comps.append(fit_l1(table, model=m, method="joint", conf=False,
+                                                **common))
+                        except InputError as exc:
+                            notes.append(f"comparison with {m} not run: {exc}")
+                    n_cl = int(getattr(args, "closure", 0) or 0)
+                    if n_cl > 0 and res.success and "stage1" in meta:
+                        res = _with_closure(res, table, meta, path, common, args, n_cl,
+                                            Path(work) / f"{name}_closure")
+                    if notes:
+                        from dataclasses import replace
 
-                    res = replace(res, notes=tuple(res.notes) + tuple(notes))
-                dest = tmp if single else tmp / name
-                write_report(res, dest, overlay_png=overlay, title=f"foamt1: {name}",
-                             comparisons=comps)
-                loaded.append((name, table, d1, w))
-                row.update(status="ok" if res.success else "fit failed", message=res.message,
-                           d1_m=d1, w=w, **_summary_values(res))
-                for c in comps:
-                    row.update({f"{k}_{c.model}": v for k, v in _summary_values(c).items()
-                                if k in ("lambda", "lambda_stderr", "aic", "bic", "redchi")})
-            except InputError as exc:
-                row["message"] = str(exc)
-                log.error("%s", exc)
-            except Exception as exc:  # one bad input never kills the batch
-                row["message"] = f"{type(exc).__name__}: {exc}"
-                log.error("%s failed:\n%s", path, traceback.format_exc())
-            rows.append(row)
-        if args.global_fit and len(loaded) >= 2:
-            row = {"input": "+".join(n for n, *_ in loaded), "name": "global",
-                   "status": "failed", "message": ""}
-            try:
-                res = fit_global([t for _, t, _, _ in loaded], ws=[w for *_, w in loaded],
-                                 d1_m=[d for _, _, d, _ in loaded], gamma_eq=args.gamma_eq,
-                                 l0=args.l0, model=args.model, criterion=args.criterion,
-                                 sim_params=sim_params, conf=not args.no_conf,
-                                 region_n=args.region_n, cache_dir=cache,
-                                 where=[n for n, *_ in loaded], progress=True,
-                                 t0_window_s=args.t0_window_s,
-                                 weights=getattr(args, "weights", "uniform"))
-                write_report(res, tmp / "global", title="foamt1: global fit "
-                             + ", ".join(n for n, *_ in loaded))
-                row.update(status="ok" if res.success else "fit failed", message=res.message,
-                           **_summary_values(res))
-            except Exception as exc:
-                row["message"] = f"{type(exc).__name__}: {exc}"
-                log.error("global fit failed: %s", exc)
-            rows.append(row)
-        elif args.global_fit:
-            rows.append({"input": "global", "name": "global", "status": "skipped",
-                         "message": "--global needs at least two inputs that loaded"})
-        summary = pd.DataFrame(rows)
-        if not single:
-            summary.to_csv(tmp / "summary.csv", index=False)
-            (tmp / "summary.md").write_text(_summary_md(summary), encoding="utf-8")
-        elif rows[0]["status"] == "failed":
-            (tmp / "FAILED.txt").write_text(rows[0]["message"] + "\n", encoding="utf-8")
+                        res = replace(res, notes=tuple(res.notes) + tuple(notes))
+                    dest = tmp if single else tmp / name
+                    write_report(res, dest, overlay_png=overlay, title=f"foamt1: {name}",
+                                 comparisons=comps)
+                    loaded.append((name, table, d1, w))
+                    row.update(status="ok" if res.success else "fit failed", message=res.message,
+                               d1_m=d1, w=w, **_summary_values(res))
+                    for c in comps:
+                        row.update({f"{k}_{c.model}": v for k, v in _summary_values(c).items()
+                                    if k in ("lambda", "lambda_stderr", "aic", "bic", "redchi")})
+                except InputError as exc:
+                    row["message"] = str(exc)
+                    log.error("%s", exc)
+                except Exception as exc:  # one bad input never kills the batch
+                    row["message"] = f"{type(exc).__name__}: {exc}"
+                    log.error("%s failed:\n%s", path, traceback.format_exc())
+                rows.append(row)
+            if args.global_fit and len(loaded) >= 2:
+                row = {"input": "+".join(n for n, *_ in loaded), "name": "global",
+                       "status": "failed", "message": ""}
+                try:
+                    res = fit_global([t for _, t, _, _ in loaded], ws=[w for *_, w in loaded],
+                                     d1_m=[d for _, _, d, _ in loaded], gamma_eq=args.gamma_eq,
+                                     l0=args.l0, model=args.model, criterion=args.criterion,
+                                     sim_params=sim_params, conf=not args.no_conf,
+                                     region_n=args.region_n, cache_dir=cache,
+                                     where=[n for n, *_ in loaded], progress=True,
+                                     t0_window_s=args.t0_window_s,
+                                     weights=getattr(args, "weights", "uniform"))
+                    write_report(res, tmp / "global", title="foamt1: global fit "
+                                 + ", ".join(n for n, *_ in loaded))
+                    row.update(status="ok" if res.success else "fit failed", message=res.message,
+                               **_summary_values(res))
+                except Exception as exc:
+                    row["message"] = f"{type(exc).__name__}: {exc}"
+                    log.error("global fit failed: %s", exc)
+                rows.append(row)
+            elif args.global_fit:
+                rows.append({"input": "global", "name": "global", "status": "skipped",
+                             "message": "--global needs at least two inputs that loaded"})
+            summary = pd.DataFrame(rows)
+            if not single:
+                summary.to_csv(tmp / "summary.csv", index=False)
+                (tmp / "summary.md").write_text(_summary_md(summary), encoding="utf-8")
+            elif rows[0]["status"] == "failed":
+                if keep_old:
+                    raise _KeepOld  # (the previous report stays)
+                (tmp / "FAILED.txt").write_text(rows[0]["message"] + "\n", encoding="utf-8")
+    except _KeepOld:
+        pass
     n_bad = sum(r["status"] != "ok" for r in rows)
     if single and rows[0]["status"] == "failed":
         raise InputError(rows[0]["message"].split(": ", 1)[-1], rows[0]["input"])

@@ -37,7 +37,9 @@ def default_data_dir() -> Path:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("-o", "--outdir", required=True, help="output directory")
+    parser.add_argument("-o", "--outdir", required=True,
+                        help="output folder: replaced as a whole when the run ends (an "
+                        "existing folder foamt1 did not write is refused, never overwritten)")
     parser.add_argument("--data", default=None,
                         help="folder holding sds/ and blg/ (default: the repository's data/)")
     parser.add_argument("--solutions", default="SDS,BLG",

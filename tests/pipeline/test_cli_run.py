@@ -115,3 +115,49 @@ def test_video_input_goes_through_stage_one(tmp_path, monkeypatch):
     assert any("stand-in stage one" in n for n in js["notes"])
     assert (tmp_path / "out" / "overlay.png").is_file()
     assert "overlay.png" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_output_folder_that_is_not_a_report_is_never_replaced(tmp_path, monkeypatch, capsys):
+    """`-o` replaces its folder as a whole: a folder holding the user's data (here the input
+    itself, and another file) must be refused before any work, and left as it was."""
+    exp = tmp_path / "exp"
+    exp.mkdir()
+    src = _csv(exp / "run1.csv")
+    (exp / "notes.txt").write_text("lab notes")
+    args = ["--gamma-eq", "0.038", "--d2", "0.072", "--model", "ds", "--no-conf",
+            "--cache-dir", "none"]
+    assert main(["run", str(src), *args, "-o", str(exp)]) == 2
+    assert "not written by foamt1" in capsys.readouterr().err
+    other = _csv(tmp_path / "other.csv")
+    assert main(["run", str(other), *args, "-o", str(exp)]) == 2
+    assert sorted(p.name for p in exp.iterdir()) == ["notes.txt", "run1.csv"]
+    monkeypatch.chdir(exp)
+    assert main(["run", str(other), *args, "-o", "."]) == 2
+    assert "current folder" in capsys.readouterr().err
+    assert sorted(p.name for p in exp.iterdir()) == ["notes.txt", "run1.csv"]
+    # an input saved into a previous report's folder
+    rep = tmp_path / "rep"
+    assert main(["run", str(other), *args, "-o", str(rep)]) == 0
+    inside = _csv(rep / "new_run.csv")
+    assert main(["run", str(inside), *args, "-o", str(rep)]) == 2
+    assert "inside the output folder" in capsys.readouterr().err
+    assert inside.is_file()
+
+
+def test_a_failed_input_keeps_the_previous_report(tmp_path):
+    src = _csv(tmp_path / "a.csv")
+    out = tmp_path / "out"
+    args = ["--gamma-eq", "0.038", "--d2", "0.072", "--model", "ds", "--no-conf",
+            "--cache-dir", "none", "-o", str(out)]
+    assert main(["run", str(src), *args]) == 0
+    before = (out / "params.json").read_text()
+    assert (out / ".foamt1-output").is_file()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,length\n0,1\n")
+    assert main(["run", str(bad), *args]) == 2
+    assert (out / "params.json").read_text() == before
+    assert not (out / "FAILED.txt").exists()
+    # a good input replaces it (the folder is foamt1's)
+    assert main(["run", str(_csv(tmp_path / "b.csv", seed=3)), *args]) == 0
+    assert (out / "params.json").read_text() != before
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.")]

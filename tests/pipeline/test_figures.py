@@ -211,6 +211,7 @@ def test_broken_figure_does_not_stop_the_others(tmp_path, cache, monkeypatch):
     out = tmp_path / "figs"
     out.mkdir()
     (out / "old.txt").write_text("previous report")
+    (out / ".foamt1-output").write_text("")  # (a folder foamt1 wrote: it may be replaced)
 
     def boom(cfg):
         raise RuntimeError("synthetic failure")

@@ -111,7 +111,9 @@ def test_png_folder(tmp_path):
     out = tmp_path / "synthetic_frames"
     truth = sy.render_experiment(sy.demo_shapes(), [0.0, 0.005, 0.01], fps=200, path=out,
                                  codec="png-folder", width_px=256, look="reflected")
-    assert sorted(p.name for p in out.iterdir()) == [f"frame_{i:06d}.png" for i in range(3)]
+    # (and the marker that lets foamt1 replace the folder when it renders there again)
+    assert sorted(p.name for p in out.iterdir()) == [".foamt1-output"] + [
+        f"frame_{i:06d}.png" for i in range(3)]
     assert len(truth) == 3
 
 
