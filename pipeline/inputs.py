@@ -151,9 +151,13 @@ def validate_l1_table(df, *, where: str = "table", px_per_m: float | None = None
     t = num["t_s"]
     l1 = num[length]
     nan = ~(np.isfinite(t) & np.isfinite(l1))
+    # rows before the T1 carry no length (stage one writes them empty): not counted here
+    pre = np.isfinite(t) & (t < 0)
     n_nan = int(nan.sum())
-    if n_nan > n_rows / 2:
-        raise InputError(f"{n_nan} of {n_rows} rows have a missing time or length", where,
+    n_nan_post, n_rows_after = int((nan & ~pre).sum()), int((~pre).sum())
+    if n_nan_post > n_rows_after / 2:
+        raise InputError(f"{n_nan_post} of the {n_rows_after} rows at or after the T1 (or "
+                         f"without a time) have a missing time or length", where,
                          "check the extraction or the CSV export")
     keep = ~nan
     n_not_ok = 0
@@ -172,9 +176,9 @@ def validate_l1_table(df, *, where: str = "table", px_per_m: float | None = None
     if np.any(d <= 0):
         i = int(np.nonzero(d <= 0)[0][0])
         kind = "duplicated" if d[i] == 0 else "decreasing"
-        raise InputError(f"{kind} time t_s = {t[i + 1]!r} after {t[i]!r} (valid rows {i + 1} "
-                         f"and {i + 2})", where, "times must increase strictly; sort the rows "
-                         "and drop repeated frames")
+        raise InputError(f"{kind} time t_s = {float(t[i + 1])!r} after {float(t[i])!r} "
+                         f"(valid rows {i + 1} and {i + 2})", where, "times must increase "
+                         "strictly; sort the rows and drop repeated frames")
     if length == "l1_px":
         scale = float(px_per_m if px_per_m is not None else meta["px_per_m"])
         l1 = l1 / scale
@@ -191,8 +195,8 @@ def validate_l1_table(df, *, where: str = "table", px_per_m: float | None = None
     la = l1[after]
     if np.any(la <= 0):
         i = int(np.nonzero(la <= 0)[0][0])
-        raise InputError(f"non-positive length {la[i]!r} after the T1 (t_s = "
-                         f"{t[after][i]!r})", where, "lengths must be > 0")
+        raise InputError(f"non-positive length {float(la[i])!r} after the T1 (t_s = "
+                         f"{float(t[after][i])!r})", where, "lengths must be > 0")
     k = max(3, n_after // 10)
     head, tail = la[:k], la[-k:]
     noise = float(np.median(np.abs(np.diff(la)))) / math.sqrt(2) + 1e-300

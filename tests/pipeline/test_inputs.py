@@ -128,3 +128,16 @@ def test_snap_w():
     assert abs(np.log(s / w)) <= 0.5e-3 + 1e-15
     assert snap_w(1.7320) == s  # nearly equal devices share a grid point
     assert snap_w(w, 0) == w
+
+
+def test_long_empty_pre_t1_phase_is_not_missing_data():
+    """Stage one writes the pre-T1 rows without a length: a video whose pre-T1 phase is longer
+    than its recorded relaxation is fine (was refused: "400 of 712 rows ... missing")."""
+    t, l1 = _curve()
+    n = len(t)
+    dt = float(t[1] - t[0])
+    t_pre = t[0] - dt * np.arange(2 * n, 0, -1)
+    df = pd.DataFrame({"t_s": np.r_[t_pre, t], "l1_m": np.r_[np.full(2 * n, np.nan), l1]})
+    got = validate_l1_table(df, where="mem")
+    assert len(got.table) == int(np.sum(np.isfinite(l1)))
+    assert got.n_nan == 2 * n + int(np.sum(~np.isfinite(l1)))
