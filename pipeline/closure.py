@@ -386,9 +386,12 @@ def _run_jobs(jobs: list[dict], n_workers: int, progress: bool = False) -> list:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
+            from .sweep import stop_pool
+
             try:
-                with ProcessPoolExecutor(max_workers=min(n_workers, len(jobs)),
-                                         mp_context=multiprocessing.get_context("spawn")) as ex:
+                ex = ProcessPoolExecutor(max_workers=min(n_workers, len(jobs)),
+                                         mp_context=multiprocessing.get_context("spawn"))
+                try:
                     futs = {ex.submit(_replica_job, j): i for i, j in enumerate(jobs)}
                     for f in as_completed(futs):
                         try:
@@ -396,6 +399,10 @@ def _run_jobs(jobs: list[dict], n_workers: int, progress: bool = False) -> list:
                         except Exception as exc:  # noqa: BLE001 - reported per replica
                             out[futs[f]] = exc
                         bar.update()
+                except BaseException:  # interrupted: no worker left running
+                    stop_pool(ex)
+                    raise
+                ex.shutdown(wait=True)
             except (RuntimeError, OSError):
                 pass  # worker processes cannot start (no __main__ guard): go on here
             from concurrent.futures import BrokenExecutor

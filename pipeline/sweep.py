@@ -502,6 +502,19 @@ def _progress_bar(total: int, progress: bool, desc: str):
     return tqdm(total=total, desc=desc, unit="sim", disable=not progress, leave=False)
 
 
+def stop_pool(ex) -> None:
+    """Shut a ``ProcessPoolExecutor`` down at once: queued work cancelled and the running
+    workers terminated, so that an interrupted run leaves no process behind (shutdown alone
+    lets each worker finish its simulation first, minutes for a fit's closure replicas)."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())  # (public only in 3.14)
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        try:
+            p.terminate()
+        except Exception:  # noqa: BLE001 - already gone
+            pass
+
+
 def _run_local(todo: list[_Task], n: int, store: Callable[..., None],
                progress: bool) -> None:
     with _progress_bar(len(todo), progress, "sweep") as bar:
@@ -538,7 +551,7 @@ def _run_local(todo: list[_Task], n: int, store: Callable[..., None],
                     store(entry)
                 bar.update()
         except BaseException:
-            ex.shutdown(wait=False, cancel_futures=True)
+            stop_pool(ex)
             raise
         ex.shutdown(wait=True)
 

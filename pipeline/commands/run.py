@@ -205,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
                                     if k in ("lambda", "lambda_stderr", "aic", "bic", "redchi")})
                 except InputError as exc:
                     row["message"] = str(exc)
-                    log.error("%s", exc)
+                    log.debug("%s", exc)  # (said once, at the end)
                 except Exception as exc:  # one bad input never kills the batch
                     row["message"] = f"{type(exc).__name__}: {exc}"
                     log.error("%s failed:\n%s", path, traceback.format_exc())
@@ -246,6 +246,17 @@ def run(args: argparse.Namespace) -> int:
     n_bad = sum(r["status"] != "ok" for r in rows)
     if single and rows[0]["status"] == "failed":
         raise InputError(rows[0]["message"].split(": ", 1)[-1], rows[0]["input"])
+    import sys
+
+    for r in rows:  # what happened, on the terminal too (the reports say more)
+        if r["status"] == "fit failed":
+            where = outdir if single else outdir / r["name"]
+            print(f"foamt1 run: {r['input']}: the fit failed: {r['message']} (see "
+                  f"{where / 'report.md'})", file=sys.stderr)
+        elif r["status"] == "failed" and not single:
+            print(f"foamt1 run: {r['input']}: not fitted: {r['message']}", file=sys.stderr)
+    print(f"foamt1 run: {len(rows) - n_bad} of {len(rows)} fit(s) ok; report in {outdir}",
+          file=sys.stderr)
     return 0 if n_bad == 0 else 1
 
 

@@ -34,7 +34,7 @@ def test_single_csv(tmp_path):
     assert js["inputs"]["w"] == pytest.approx(1.8)
 
 
-def test_batch_one_bad_input_does_not_stop_the_rest(tmp_path):
+def test_batch_one_bad_input_does_not_stop_the_rest(tmp_path, capsys):
     a = _csv(tmp_path / "a.csv", w=1.6)
     b = _csv(tmp_path / "b.csv", w=1.6, seed=1)
     bad = tmp_path / "bad.csv"
@@ -50,6 +50,8 @@ def test_batch_one_bad_input_does_not_stop_the_rest(tmp_path):
     assert "columns found" in msg and "bad.csv" in msg
     for d in ("a", "b", "global"):
         assert (tmp_path / "out" / d / "report.html").is_file()
+    err = capsys.readouterr().err
+    assert err.count("bad.csv: not fitted") == 1 and "3 of 4 fit(s) ok" in err
 
 
 def test_missing_geometry_is_a_clean_error(tmp_path, capsys):
