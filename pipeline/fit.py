@@ -1132,8 +1132,10 @@ def _reading(model, vdf, derived, correl, region, names, method) -> list[str]:
     notes.append(STAT_ONLY_NOTE_START + " They do "
                  "not include systematic, time-correlated errors of the measured l1 (from the "
                  "image analysis) or of the simulation; on synthetic videos with known truth "
-                 "those moved lambda by 1-3 % and E by up to 0.6 % (docs/table1.md), more than "
-                 "the stated error where a parameter is fixed to a fraction of a per cent.")
+                 "the closure test measured offsets of lambda of 2-3 % and of E of 0.6-3 % "
+                 "(docs/table1.md), more than the stated error where a parameter is fixed to a "
+                 "fraction of a per cent; for video input `foamt1 run --closure N` measures "
+                 "them for your record.")
     return notes
 
 

@@ -107,6 +107,8 @@ def read_sidecar(path: str | os.PathLike) -> dict:
             except (TypeError, ValueError):
                 raise InputError(f"sidecar key {k!r} is not a number: {raw[k]!r}",
                                  str(p)) from None
+    if raw.get("synthetic") is True:  # (made by pipeline.synthetic: said in every report)
+        meta["synthetic"] = True
     return meta
 
 
@@ -118,6 +120,8 @@ def validate_l1_table(df, *, where: str = "table", px_per_m: float | None = None
     meta = dict(meta or {})
     notes: list[str] = []
     cols = list(df.columns)
+    if "flags" in cols and df["flags"].astype(str).str.contains("synthetic").any():
+        meta["synthetic"] = True
     if "t_s" not in cols:
         raise InputError(f"column 't_s' missing; columns found: {cols}", where,
                          "the header must include t_s and one of l1_m, l1_px (+ scale), "
@@ -349,6 +353,8 @@ def load_input(path: str | os.PathLike, *, workdir: str | os.PathLike,
         # the full stage-one sidecar (calibration, appearance, options) for what follows the
         # fit, e.g. the closure test of pipeline.closure
         meta = {**inp.meta, "stage1": dict(getattr(res, "meta", None) or {})}
+        if meta["stage1"].get("synthetic"):
+            meta["synthetic"] = True
         return LoadedInput(inp.table, meta, overlay, notes, csv)
     if not p.exists():
         raise InputError("input not found", str(p), "check the path")

@@ -190,12 +190,18 @@ def run(args: argparse.Namespace) -> int:
                     if n_cl > 0 and res.success and "stage1" in meta:
                         res = _with_closure(res, table, meta, path, common, args, n_cl,
                                             Path(work) / f"{name}_closure")
+                    title = f"foamt1: {name}"
+                    if meta.get("synthetic"):
+                        title += " (SYNTHETIC data)"
+                        notes.insert(0, "the input is SYNTHETIC data (rendered or simulated "
+                                     "by foamt1, as its sidecar or flags say), not a "
+                                     "measurement")
                     if notes:
                         from dataclasses import replace
 
                         res = replace(res, notes=tuple(res.notes) + tuple(notes))
                     dest = tmp if single else tmp / name
-                    write_report(res, dest, overlay_png=overlay, title=f"foamt1: {name}",
+                    write_report(res, dest, overlay_png=overlay, title=title,
                                  comparisons=comps)
                     loaded.append((name, table, d1, w))
                     row.update(status="ok" if res.success else "fit failed", message=res.message,

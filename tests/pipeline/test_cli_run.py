@@ -163,3 +163,15 @@ def test_a_failed_input_keeps_the_previous_report(tmp_path):
     assert main(["run", str(_csv(tmp_path / "b.csv", seed=3)), *args]) == 0
     assert (out / "params.json").read_text() != before
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.")]
+
+
+def test_synthetic_input_is_labelled_in_the_report(tmp_path):
+    src = _csv(tmp_path / "s.csv")
+    df = pd.read_csv(src)
+    df["flags"] = "synthetic"
+    df.to_csv(src, index=False)
+    out = tmp_path / "out"
+    assert main(["run", str(src), "--gamma-eq", "0.038", "--d2", "0.072", "--model", "ds",
+                 "--no-conf", "--cache-dir", "none", "-o", str(out)]) == 0
+    md = (out / "report.md").read_text()
+    assert md.startswith("# foamt1: s (SYNTHETIC data)") and "not a measurement" in md
