@@ -20,6 +20,8 @@ rendered, extracted and fitted like it, and every reported quantity gets ``sys_e
 from __future__ import annotations
 
 import argparse
+import math
+import sys
 
 #: default number of closure-test replicas for video input (see pipeline.closure)
 CLOSURE_DEFAULT = 6
@@ -112,6 +114,81 @@ def _geometry(args, meta, where):
     return device_geometry(meta, d1_m=args.d1, d2_m=args.d2, w=args.w, where=where)
 
 
+#: soap solutions: 0.02-0.075 N/m; outside these bounds a value is a unit slip (mN/m, mm)
+GAMMA_RANGE_N_PER_M = (1e-3, 0.2)
+#: a pin spacing above this (m) is a unit slip (mm)
+MAX_SPACING_M = 1.0
+
+
+def _check_options(args) -> None:
+    """Options that cannot be right, refused before any input is read (unit slips: a surface
+    tension in mN/m, spacings in mm; grid and window sizes)."""
+    from ..errors import InputError
+    from ..surrogate import SHAPE_PARAMS
+
+    lo, hi = GAMMA_RANGE_N_PER_M
+    if not lo <= args.gamma_eq <= hi:
+        raise InputError(f"--gamma-eq {args.gamma_eq:g} N/m is not the surface tension of a "
+                         f"soap solution (water: 0.072 N/m)", "--gamma-eq",
+                         "give it in N/m, e.g. --gamma-eq 0.038 for 38 mN/m")
+    for opt, v in (("--d1", args.d1), ("--d2", args.d2)):
+        if v is not None and not 0 < v <= MAX_SPACING_M:
+            raise InputError(f"{opt} {v:g} m is not a pin spacing of the device", opt,
+                             f"give it in metres, e.g. {opt} 0.04 for 4 cm")
+    if args.w is not None and not 1 / math.sqrt(3) < args.w < 20:
+        raise InputError(f"--w {args.w:g}: w = d2/d1 must exceed 1/sqrt(3) = 0.577 (the new "
+                         f"film has no length otherwise) and be a ratio, not a length", "--w")
+    for m in [args.model, *_compare_models(args)]:
+        if str(m).lower() not in SHAPE_PARAMS:
+            where = "--model" if m == args.model else "--compare"
+            raise InputError(f"unknown model {m!r}", where,
+                             f"choose one of {', '.join(SHAPE_PARAMS)}")
+    if args.region_n < 3:
+        raise InputError(f"--region-n {args.region_n}: the confidence region needs at least "
+                         f"3 grid points per axis", "--region-n", "e.g. --region-n 9 (default)")
+    if args.t0_window_s is not None and not args.t0_window_s >= 0:
+        raise InputError(f"--t0-window {args.t0_window_s:g} s: a bound on |t0| is >= 0",
+                         "--t0-window", "0 fixes t0 = 0; omit it for two frame intervals")
+    if getattr(args, "closure", 0) < 0:
+        raise InputError(f"--closure {args.closure}: a number of replicas is >= 0", "--closure")
+
+
+def _plausibility_notes(table, d1: float, w: float, where: str) -> list[str]:
+    """Checks of a record against its geometry (unit slips). l1 grows towards the equilibrium
+    (w - 1/sqrt(3)) d1 of straight films (both bundled records end within 0.005 % of it): a
+    record ending over 3x beyond it is refused (mm read as m, d2 wrong); notes for ending over
+    5 % beyond it or short of 95 % of it (wrong d2, or a record that stops before the plateau)
+    and for a record over 30 s (time in ms?)."""
+    import numpy as np
+
+    from ..errors import InputError
+
+    notes = []
+    t = table["t_s"].to_numpy(dtype=float)
+    if "l1_m" in table.columns:
+        l1 = table["l1_m"].to_numpy(dtype=float)[t >= 0]
+        final = float(np.median(l1[-max(3, len(l1) // 10):]))
+        eq = (w - 1 / math.sqrt(3)) * d1
+        r = final / eq
+        if not r < 3:
+            raise InputError(
+                f"the record ends at l1 = {final:.4g} m, but the equilibrium of this device "
+                f"(w = {w:.4g}, d1 = {d1:.4g} m) is (w - 1/sqrt(3)) d1 = {eq:.4g} m: a factor "
+                f"{r:.3g}", where, "check the length unit of the CSV (l1_m is metres; "
+                "l1_px needs --px-per-m) and --d1 / --d2 / --w")
+        if not 0.95 < r < 1.05:
+            notes.append(f"the record ends at l1 = {final:.4g} m, {100 * (r - 1):+.0f} % from "
+                         f"the equilibrium (w - 1/sqrt(3)) d1 = {eq:.4g} m of the geometry "
+                         f"used (w = {w:.4g}): " + ("check d2 / d1 and the scale" if r > 1
+                                                    else "a record stopped before the plateau, "
+                                                    "or check d2 / d1 and the scale"))
+    span = float(t.max()) if t.size else 0.0
+    if span > 30:
+        notes.append(f"the record lasts {span:.3g} s after the T1; soap-film T1 relaxations "
+                     f"take well under a second: is t_s in seconds?")
+    return notes
+
+
 def _compare_models(args) -> list[str]:
     c = str(args.compare).strip().lower()
     if c == "none":
@@ -145,6 +222,7 @@ def run(args: argparse.Namespace) -> int:
         _check_positive("d1", args.d1, "--d1")
     if not 0 < args.criterion < 1:
         raise InputError(f"criterion must be in (0, 1), got {args.criterion!r}", "--criterion")
+    _check_options(args)
     cache = None if str(args.cache_dir).lower() == "none" else args.cache_dir
     sim_params = _sim_params(args)
     compare = _compare_models(args)
@@ -171,6 +249,9 @@ def run(args: argparse.Namespace) -> int:
                 try:
                     table, meta, overlay, notes = _load(path, args, work)
                     d1, w = _geometry(args, meta, str(path))
+                    for n_ in _plausibility_notes(table, d1, w, str(path)):
+                        notes.append(n_)
+                        print(f"foamt1 run: {path}: warning: {n_}", file=sys.stderr)
                     common = dict(gamma_eq=args.gamma_eq, d1_m=d1, w=w, l0=args.l0,
                                   criterion=args.criterion, sim_params=sim_params,
                                   cache_dir=cache, where=str(path),
@@ -252,8 +333,6 @@ def run(args: argparse.Namespace) -> int:
     n_bad = sum(r["status"] != "ok" for r in rows)
     if single and rows[0]["status"] == "failed":
         raise InputError(rows[0]["message"].split(": ", 1)[-1], rows[0]["input"])
-    import sys
-
     for r in rows:  # what happened, on the terminal too (the reports say more)
         if r["status"] == "fit failed":
             where = outdir if single else outdir / r["name"]

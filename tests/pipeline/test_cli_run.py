@@ -175,3 +175,44 @@ def test_synthetic_input_is_labelled_in_the_report(tmp_path):
                  "--no-conf", "--cache-dir", "none", "-o", str(out)]) == 0
     md = (out / "report.md").read_text()
     assert md.startswith("# foamt1: s (SYNTHETIC data)") and "not a measurement" in md
+
+
+@pytest.mark.parametrize("opts, where", [
+    (["--gamma-eq", "38"], "--gamma-eq"),            # mN/m
+    (["--d2", "72"], "--d2"),                        # mm
+    (["--region-n", "1"], "--region-n"),             # was a matplotlib traceback
+    (["--t0-window", "-1"], "--t0-window"),          # was silently t0 = 0
+    (["--closure", "-3"], "--closure"),
+    (["--compare", "xyz"], "--compare"),             # was reported as --model
+])
+def test_impossible_options_are_refused_before_any_work(tmp_path, capsys, opts, where):
+    src = _csv(tmp_path / "a.csv")
+    base = {"--gamma-eq": "0.038", "--d2": "0.072"}
+    for k, v in zip(opts[::2], opts[1::2], strict=True):
+        base[k] = v
+    argv = ["run", str(src), "--model", "ds", "--cache-dir", "none", "-o", str(tmp_path / "o")]
+    for k, v in base.items():
+        argv += [k, v]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert where in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_length_unit_slip_is_refused_and_a_wrong_d2_noted(tmp_path, capsys):
+    t = np.arange(0, 1.0, 1 / 200)
+    eq = (1.8 - 1 / np.sqrt(3)) * 0.04  # the plateau of w = 1.8, d1 = 4 cm
+    rng = np.random.default_rng(0)
+    df = pd.DataFrame({"t_s": t, "l1_m": eq * (1 - 0.9 * np.exp(-t / 0.05))
+                       + rng.normal(0, 3e-5, t.size)})
+    src = tmp_path / "a.csv"
+    df.to_csv(src, index=False)
+    mm = tmp_path / "mm.csv"
+    df.assign(l1_m=df["l1_m"] * 1000).to_csv(mm, index=False)  # millimetres in l1_m
+    args = ["--gamma-eq", "0.038", "--model", "ds", "--no-conf", "--cache-dir", "none"]
+    assert main(["run", str(mm), "--d2", "0.072", *args, "-o", str(tmp_path / "o1")]) == 2
+    assert "length unit" in capsys.readouterr().err
+    # d2 given 10 % short: fitted, with a warning on the terminal and in the report
+    main(["run", str(src), "--d2", "0.065", *args, "-o", str(tmp_path / "o2")])
+    assert "from the equilibrium" in capsys.readouterr().err
+    assert "from the equilibrium" in (tmp_path / "o2" / "report.md").read_text()
