@@ -210,6 +210,17 @@ def order_pins(pts_px, fixed_side: str = "left") -> np.ndarray:
            "bottom": lambda m: -m[1]}
     if fixed_side not in key:
         raise ValueError(f"fixed_side must be one of {sorted(key)}, got {fixed_side!r}")
+    axis = np.array([1.0, 0.0]) if fixed_side in ("left", "right") else np.array([0.0, 1.0])
+    sep = mids[1] - mids[0]
+    if abs(float(sep @ axis)) < 0.5 * float(np.linalg.norm(sep)):
+        # the pairs lie across the side asked for (device turned by ~90 degrees): which pair
+        # is fixed cannot be told from the image
+        other = ("top or bottom" if fixed_side in ("left", "right") else "left or right")
+        raise InputError(
+            f"the two pin pairs are not side by side along the image's "
+            f"{'x' if fixed_side in ('left', 'right') else 'y'} axis, so the fixed pair "
+            f"cannot be on the {fixed_side} (the device is turned by about 90 degrees)",
+            where="pins", fix=f"say where the fixed pair is: --fixed-side {other}")
     i_fixed = int(np.argmin([key[fixed_side](m) for m in mids]))
     fixed, sliding = pairs[i_fixed], pairs[1 - i_fixed]
     ex = mids[1 - i_fixed] - mids[i_fixed]

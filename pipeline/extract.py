@@ -302,6 +302,18 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     if t1_frame is not None:
         t1 = manual_t1(t1_frame)
     else:
+        if not any(d.found for d in rows_det):
+            if cal.has_pins:
+                raise InputError(
+                    f"no film network found in any of the {len(idxs)} frames (pins at "
+                    f"{np.round(cal.pins_px, 1).tolist()} px, w = {cal.w:.4g})", where=src,
+                    fix="compare these pin positions with the image: four other round "
+                    "objects may have been taken for the pins (then give --scale PX_PER_M or "
+                    "--calibration FILE); or the films are too faint or blurred to be seen")
+            raise InputError(f"no film network found in any of the {len(idxs)} frames (no "
+                             f"pins: films searched where they enter the image)", where=src,
+                             fix="check that the films are in the frame and visible; a frame "
+                             "with the pins allows a pin calibration instead of --scale")
         try:
             t1 = find_t1(np.array(idxs), phase, signed)
         except T1NotFound as exc:

@@ -617,6 +617,11 @@ class ArrayFrames(FrameSequence):
             arr = np.stack([_to_grey(f) for f in arr])
         if arr.ndim != 3:
             raise ValueError(f"frames must be (n, height, width), got shape {arr.shape}")
+        if arr.dtype.kind == "f" and arr.size and float(np.nanmax(arr)) <= 1.0:
+            # images in 0..1 (skimage, matplotlib): the detector works in grey levels, and
+            # its noise floors and thresholds assume 8- or 16-bit ranges
+            arr = arr * 255.0
+            self.grey_source = "float frames in 0..1, scaled to 0..255"
         self._arr, self.fps, self.path = arr, fps, Path(path)
         self.frame_shape = arr.shape[1:3]
 

@@ -39,6 +39,23 @@ def test_order_pins_is_permutation_invariant_and_fixed_side():
     np.testing.assert_array_equal(right, P[[3, 2, 1, 0]])
 
 
+def test_order_pins_refuses_a_fixed_side_across_the_pairs():
+    """The device turned by 90 degrees (pairs one above the other): "left" cannot say which pair
+    is fixed; it used to pick one at random (the moving pins then went untracked)."""
+    from pipeline.errors import InputError
+
+    P = np.array([[100.0, 300], [100, 100], [446, 300], [446, 100]])
+    Q = P[:, ::-1].copy()  # transposed image: pairs at y = 100 and y = 446
+    with pytest.raises(InputError, match="--fixed-side top or bottom"):
+        cal.order_pins(Q, fixed_side="left")
+    top = cal.order_pins(Q, fixed_side="top")
+    assert set(map(tuple, top[:2])) == {(300.0, 100.0), (100.0, 100.0)}
+    # a camera rolled by 40 degrees still has a clear left pair
+    th = math.radians(40.0)
+    R = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
+    cal.order_pins(P @ R.T, fixed_side="left")
+
+
 def test_similarity_frame_maps_pins_exactly():
     th = math.radians(7.0)
     R = np.array([[math.cos(th), math.sin(th)], [-math.sin(th), math.cos(th)]])

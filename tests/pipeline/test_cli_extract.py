@@ -83,7 +83,7 @@ def test_fatal_cases(tmp_path, capsys):
     assert "--scale" in capsys.readouterr().err
     assert main(["extract", str(blank), "--fps", "100", "--scale", "1000", "-o", str(out),
                  "--no-progress"]) == 2
-    assert "--t1-frame" in capsys.readouterr().err
+    assert "no film network found" in capsys.readouterr().err
     assert not out.exists()  # never a half-written CSV
     with pytest.raises(SystemExit):
         main(["extract", "-o", str(out)])

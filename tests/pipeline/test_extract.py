@@ -111,7 +111,7 @@ def test_bad_inputs(tmp_path):
         extract(fr)
     with pytest.raises(InputError, match="--scale"):
         extract(fr, fps=100.0)
-    with pytest.raises(InputError, match="--t1-frame"):
+    with pytest.raises(InputError, match="no film network found"):
         extract(fr, calibration_from_scale(1000.0), fps=100.0)
 
 
@@ -216,6 +216,21 @@ def test_pins_cut_by_the_image_border_are_refused(moving_rod_frames):
     with pytest.raises(InputError, match="cut by the image border") as e:
         extract(np.ascontiguousarray(fr[:, y_top:, :]), fps=FPS)
     assert "--scale" in str(e.value)
+
+
+def test_float_frames_in_0_to_1_and_frames_without_films(moving_rod_frames):
+    """Float frames in 0..1 (skimage, matplotlib) are grey levels / 255: they were read as
+    nearly black ("no T1 found ... give --t1-frame", misleading); frames where no film network
+    is seen at all now say so, with the pins used."""
+    truth, fr = moving_rod_frames
+    ref = extract(fr, fps=FPS).table
+    got = extract(fr.astype(np.float64) / 255.0, fps=FPS).table
+    assert got["ok"].sum() == ref["ok"].sum()
+    assert np.nanmax(np.abs(got["l1_px"] - ref["l1_px"])) < 0.05
+    blank = np.full_like(fr, int(np.median(fr[-1])))
+    cal = extract(fr, fps=FPS).calibration
+    with pytest.raises(InputError, match="no film network found in any of the"):
+        extract(blank, calibration=cal, fps=FPS)
 
 
 def test_small_pins_fast_rod_are_refound():
