@@ -34,7 +34,7 @@ import json
 import math
 import os
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -148,9 +148,14 @@ def validate_l1_table(df, *, where: str = "table", px_per_m: float | None = None
             s.astype(str).str.strip().str.lower() != "nan")
         if bad.any():
             i = int(np.nonzero(bad.to_numpy())[0][0])
+            v = str(s.iloc[i]).strip()
+            comma = v.count(",") == 1 and v.replace(",", "", 1).lstrip("+-").isdigit()
             raise InputError(f"non-numeric value {s.iloc[i]!r} in column {c!r} at data row "
-                             f"{i + 1}", where, "only numbers (or empty cells for missing "
-                             "values) are allowed")
+                             f"{i + 1}", where,
+                             "that looks like a decimal comma: export with decimal points, or "
+                             "as a semicolon-separated file (read with decimal commas)" if comma
+                             else "only numbers (or empty cells for missing values) are "
+                             "allowed")
         num[c] = conv.to_numpy(dtype=float)
     t = num["t_s"]
     l1 = num[length]
@@ -250,16 +255,63 @@ def read_l1_csv(path: str | os.PathLike, *, px_per_m: float | None = None,
     p = Path(path)
     if not p.is_file():
         raise InputError("file not found", str(p), "check the path")
+    sep, decimal_comma = _dialect(p)
     try:
-        df = pd.read_csv(p, dtype=str, keep_default_na=False, comment="#")
+        df = pd.read_csv(p, dtype=str, keep_default_na=False, comment="#", sep=sep)
     except (OSError, ValueError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read as CSV ({type(exc).__name__}: {exc})", str(p),
                          "the file must be a comma-separated table with a header row") from None
-    df.columns = [str(c).strip() for c in df.columns]
+    df.columns = [str(c).strip().lstrip("\ufeff") for c in df.columns]
+    if len(df.columns) and all(_is_number(c) for c in df.columns):
+        raise InputError(f"the first line holds numbers ({', '.join(df.columns[:3])}), not "
+                         f"column names: the file has no header row", str(p),
+                         "add a first line naming the columns, e.g. t_s,l1_m")
+    if decimal_comma:
+        for c in df.columns:
+            if c != "flags":
+                df[c] = df[c].str.replace(",", ".", regex=False)
     side = find_sidecar(p)
     meta = read_sidecar(side) if side is not None else {}
-    return validate_l1_table(df, where=str(p), px_per_m=px_per_m, min_points=min_points,
-                             meta=meta)
+    got = validate_l1_table(df, where=str(p), px_per_m=px_per_m, min_points=min_points,
+                            meta=meta)
+    if sep != "," or decimal_comma:
+        how = {";": "semicolon", "\t": "tab"}.get(sep, repr(sep)) + "-separated"
+        note = f"read as a {how} table" + (" with decimal commas" if decimal_comma else "")
+        got = replace(got, notes=(note, *got.notes))
+    return got
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(str(text).replace(",", "."))
+    except ValueError:
+        return False
+    return True
+
+
+def _dialect(p: Path) -> tuple[str, bool]:
+    """``(separator, decimal comma?)`` from the header and first data line: a header without
+    commas but with semicolons or tabs is taken as separated by those (spreadsheet exports
+    in many locales), and then ``0,0054``-like cells as decimal commas."""
+    import re
+
+    try:
+        with open(p, encoding="utf-8-sig", errors="replace") as fh:
+            lines = [ln for ln in (fh.readline() for _ in range(8))
+                     if ln.strip() and not ln.lstrip().startswith("#")][:2]
+    except OSError:
+        return ",", False
+    if not lines:
+        return ",", False
+    head = lines[0]
+    sep = ","
+    if "," not in head:
+        if "\t" in head:
+            sep = "\t"
+        elif ";" in head:
+            sep = ";"
+    dec = sep != "," and len(lines) > 1 and re.search(r"\d,\d", lines[1]) is not None
+    return sep, dec
 
 
 class LoadedInput(NamedTuple):

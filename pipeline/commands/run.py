@@ -28,6 +28,14 @@ CLOSURE_DEFAULT = 6
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = (
+        "CSV input: a header row and the columns t_s (s from the T1, negative before) and one\n"
+        "of l1_m (m), l1_px (px: needs --px-per-m or a sidecar) or l1_norm (l1 / final l1);\n"
+        "optional: l1_err_m (m, for --weights errors), ok (rows with false are skipped),\n"
+        "flags. Commas, semicolons or tabs separate columns (decimal commas with the last\n"
+        "two). A sidecar <name>.json (as foamt1 extract writes) may give px_per_m, d1_m,\n"
+        "d2_m, w, fps; otherwise give --d2 or --w. Empty lengths before the T1 are normal.")
     parser.add_argument("inputs", nargs="+", metavar="INPUT",
                         help="CSV of l1(t), video file or folder of frames")
     parser.add_argument("--gamma-eq", dest="gamma_eq", type=float, required=True,
@@ -62,11 +70,20 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--D-m", dest="Dm_hat", type=float, default=None,
                         help="decoupled transfer coefficient Dm_hat (default 1/mu_hat)")
     parser.add_argument("--vertex-drag", dest="vertex_drag", default=None,
-                        choices=("normal", "sum", "half"))
-    parser.add_argument("--seg-length", dest="seg_length", type=float, default=None)
-    parser.add_argument("--rtol", type=float, default=None)
-    parser.add_argument("--eq-tol", dest="eq_tol", type=float, default=None)
-    parser.add_argument("--t-max", dest="t_max", type=float, default=None)
+                        choices=("normal", "sum", "half"),
+                        help="simulator: drag on a three-fold vertex (default normal; 'sum' is "
+                        "the paper's Eq. 10; see simulator.Params)")
+    parser.add_argument("--seg-length", dest="seg_length", type=float, default=None,
+                        help="simulator: target film segment length, units of d1 (default: "
+                        "simulator.Params)")
+    parser.add_argument("--rtol", type=float, default=None,
+                        help="simulator: relative tolerance of the time integrator (default "
+                        "1e-4)")
+    parser.add_argument("--eq-tol", dest="eq_tol", type=float, default=None,
+                        help="simulator: equilibrium tolerance on the film speed, d1/T_lambda "
+                        "(when to stop a run)")
+    parser.add_argument("--t-max", dest="t_max", type=float, default=None,
+                        help="simulator: upper limit of a run's time, units of T_lambda")
     parser.add_argument("--t0-window", dest="t0_window_s", type=float, default=None,
                         help="bound |t0| of the fitted T1-time offset, s (default: two frame "
                         "intervals; 0 fixes t0 = 0)")

@@ -141,3 +141,29 @@ def test_long_empty_pre_t1_phase_is_not_missing_data():
     got = validate_l1_table(df, where="mem")
     assert len(got.table) == int(np.sum(np.isfinite(l1)))
     assert got.n_nan == 2 * n + int(np.sum(~np.isfinite(l1)))
+
+
+def test_spreadsheet_dialects_are_read_or_explained(tmp_path):
+    """Semicolon / tab separated exports (with decimal commas) are read, and say so; a file
+    without a header row, or with quoted decimal commas in a comma-separated file, gets an
+    error that names the cause."""
+    t, l1 = _curve()
+    ok = np.isfinite(l1)
+    t, l1 = t[ok], l1[ok]
+    t, l1 = t.tolist(), l1.tolist()
+    rows = [f"{a!r}\t{b!r}" for a, b in zip(t, l1, strict=True)]
+    (tmp_path / "tab.csv").write_text("t_s\tl1_m\n" + "\n".join(rows) + "\n")
+    got = read_l1_csv(tmp_path / "tab.csv")
+    assert len(got.table) == len(t) and "tab-separated" in got.notes[0]
+    rows = [f"{a!r};{b!r}".replace(".", ",") for a, b in zip(t, l1, strict=True)]
+    (tmp_path / "semi.csv").write_text("t_s;l1_m\n" + "\n".join(rows) + "\n")
+    got = read_l1_csv(tmp_path / "semi.csv")
+    np.testing.assert_allclose(got.table["l1_m"], l1)
+    assert "decimal commas" in got.notes[0]
+    (tmp_path / "nohead.csv").write_text("\n".join(f"{a!r},{b!r}" for a, b in zip(t, l1,
+                                                                              strict=True)))
+    with pytest.raises(InputError, match="no header row"):
+        read_l1_csv(tmp_path / "nohead.csv")
+    (tmp_path / "quoted.csv").write_text('t_s,l1_m\n"0,0","0,005"\n')
+    with pytest.raises(InputError, match="decimal comma"):
+        read_l1_csv(tmp_path / "quoted.csv")
