@@ -212,9 +212,9 @@ def order_pins(pts_px, fixed_side: str = "left") -> np.ndarray:
         raise ValueError(f"fixed_side must be one of {sorted(key)}, got {fixed_side!r}")
     axis = np.array([1.0, 0.0]) if fixed_side in ("left", "right") else np.array([0.0, 1.0])
     sep = mids[1] - mids[0]
-    if abs(float(sep @ axis)) < 0.5 * float(np.linalg.norm(sep)):
-        # the pairs lie across the side asked for (device turned by ~90 degrees): which pair
-        # is fixed cannot be told from the image
+    if abs(float(sep @ axis)) < 0.1 * float(np.linalg.norm(sep)):
+        # the pairs lie across the side asked for (device turned by 84-96 degrees): which pair
+        # is on that side cannot be told from the image
         other = ("top or bottom" if fixed_side in ("left", "right") else "left or right")
         raise InputError(
             f"the two pin pairs are not side by side along the image's "
@@ -876,15 +876,16 @@ def find_pins_again(frame: np.ndarray, pins_px, radius_px: float, *,
     return out, float(np.mean(radii))
 
 
-def _cut_by_border(P, radii, shape, margin_px: float = 0.5) -> int | None:
+def _cut_by_border(P, radii, shape, margin: float = 0.25) -> int | None:
     """Index of the first pin whose disc (centre +- radius) leaves the image by more than
-    ``margin_px``, or None: a pin cut by the border has no measurable centre (the half-disc
-    pulls the fitted centre inwards, ~1 % on the scale)."""
+    ``margin`` radii, or None: a pin cut by the border has no measurable centre (a half-disc
+    pulled the fitted centre inwards: the scale 1.3 % off; a disc 0.14 radius out still gave
+    it to 0.004 %, session-6 audit)."""
     h, w = shape[:2]
     for k, ((x, y), r) in enumerate(zip(np.asarray(P, float).tolist(),
                                         np.asarray(radii, float).tolist(), strict=True)):
-        if (x - r < -margin_px or y - r < -margin_px or x + r > w - 1 + margin_px
-                or y + r > h - 1 + margin_px):
+        m = margin * r
+        if x - r < -m or y - r < -m or x + r > w - 1 + m or y + r > h - 1 + m:
             return k
     return None
 

@@ -26,10 +26,12 @@ class T1NotFound(ValueError):
 
 
 #: a video without pre-T1 frames whose first lengths extrapolate back to zero more than this many
-#: frames before its first frame starts after the T1 (the extrapolation from the first three
-#: lengths reaches ~1.9 frames back on a video that starts at the T1: the new film's growth
-#: slows down, so a straight line through its first lengths overshoots)
-MAX_BACK_FRAMES = 2.5
+#: frames before its first frame starts after the T1. The straight line through the first three
+#: lengths overshoots (the new film's growth slows down): on the session-6 audit's videos it
+#: reached 1.9 frames back for a video starting at the T1, 2.9 / 5.2 / 9.1 for videos starting
+#: 1 / 3 / 6 frames after it. Up to one frame late the instant is still taken (clipped to one
+#: frame interval before the first frame, as for a video starting at the T1)
+MAX_BACK_FRAMES = 4.0
 
 
 @dataclass(frozen=True)
@@ -150,8 +152,9 @@ def find_t1(frames, phase, signed_l1_px, *, min_post: int = 3, glitch_frac: floa
     tc = f - first / slope if slope > 0 else float(f)
     if tc < f - MAX_BACK_FRAMES:
         raise T1NotFound(
-            f"the video starts after the T1 (its first new-film lengths extrapolate back to zero "
-            f"{f - tc:.1f} frames before frame {f})")
+            f"the video starts after the T1 (a straight line through its first new-film lengths "
+            f"reaches zero {f - tc:.1f} frames before frame {f}; it overshoots, the T1 is "
+            f"nearer)")
     tc = float(np.clip(tc, f - 1, f))
     return T1Estimate(frame=f, time_frames=tc, method="extrapolated", n_pre=0,
                       n_post=n_post_total)

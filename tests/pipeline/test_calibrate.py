@@ -50,8 +50,8 @@ def test_order_pins_refuses_a_fixed_side_across_the_pairs():
         cal.order_pins(Q, fixed_side="left")
     top = cal.order_pins(Q, fixed_side="top")
     assert set(map(tuple, top[:2])) == {(300.0, 100.0), (100.0, 100.0)}
-    # a camera rolled by 40 degrees still has a clear left pair
-    th = math.radians(40.0)
+    # a camera rolled by 80 degrees still has a left pair (that worked before: kept)
+    th = math.radians(80.0)
     R = np.array([[math.cos(th), -math.sin(th)], [math.sin(th), math.cos(th)]])
     cal.order_pins(P @ R.T, fixed_side="left")
 

@@ -87,7 +87,8 @@ def test_video_starting_a_few_frames_after_t1_is_refused():
     s = 20.0 * np.sqrt(f + 3.0)
     with pytest.raises(T1NotFound, match="starts after the T1"):
         find_t1(f, np.array(["post"] * 40), s)
-    # the same growth starting 0.4 frame after the T1 is accepted (within one frame)
-    s = 20.0 * np.sqrt(f + 0.4)
-    t1 = find_t1(f, np.array(["post"] * 40), s)
-    assert t1.method == "extrapolated" and -1.0 <= t1.time_frames <= 0.0
+    # the same growth starting 0.4 frame after the T1 is accepted (within one frame), and one
+    # starting a frame late too (its instant clipped to one frame before the first)
+    for late in (0.4, 1.0):
+        t1 = find_t1(f, np.array(["post"] * 40), 20.0 * np.sqrt(f + late))
+        assert t1.method == "extrapolated" and -1.0 <= t1.time_frames <= 0.0
