@@ -42,6 +42,16 @@ def atomic_path(path: str | os.PathLike, suffix: str = ""):
         raise
 
 
+def check_file_output(path: str | os.PathLike, what: str = "-o") -> None:
+    """Raise :class:`~pipeline.errors.InputError` if the output file ``path`` is an existing
+    folder (checked before the work, not after it)."""
+    from .errors import InputError
+
+    if Path(path).is_dir():
+        raise InputError(f"the output {path} is a folder; a file name is needed", where=what,
+                         fix="give a file name, e.g. -o results.csv")
+
+
 def write_text_atomic(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` to ``path`` atomically (UTF-8)."""
     with atomic_path(path) as tmp:
@@ -50,16 +60,14 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
 
 #: written into every folder :func:`atomic_dir` creates: a folder holding it may be replaced
 MARKER = ".foamt1-output"
-#: files that mark a folder written by foamt1 before the marker existed (any one set suffices)
-_LEGACY_OUTPUTS = (("report.md", "params.json"), ("index.md", "index.html"), ("table1.md",),
-                   ("summary.md", "summary.csv"))
 
 
 def check_replaceable(path: str | os.PathLike) -> None:
     """Raise :class:`~pipeline.errors.InputError` unless ``path`` may be replaced as a whole by
     :func:`atomic_dir`: it does not exist, is an empty folder, or is a folder foamt1 wrote
-    (:data:`MARKER`, or the files of an older foamt1 output). Never the working directory or
-    a folder above it."""
+    (it holds :data:`MARKER`). Never the working directory or a folder above it. (Folders
+    written before the marker existed are refused too: no guess from file names, which a
+    user's folder can share.)"""
     from .errors import InputError
 
     path = Path(path)
@@ -76,8 +84,6 @@ def check_replaceable(path: str | os.PathLike) -> None:
                          fix="give a new folder with -o, e.g. -o report")
     entries = sorted(p.name for p in path.iterdir())
     if not entries or MARKER in entries:
-        return
-    if any(all(f in entries for f in group) for group in _LEGACY_OUTPUTS):
         return
     shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
     raise InputError(

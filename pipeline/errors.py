@@ -26,3 +26,16 @@ class InputError(ValueError):
 
 class QualityWarning(UserWarning):
     """A result that is valid but suspicious (few frames, poorly determined parameter, ...)."""
+
+
+def interrupted(exc: BaseException) -> bool:
+    """True if ``exc`` is, or was caused by, a KeyboardInterrupt (Ctrl-C or SIGTERM, see
+    :mod:`pipeline.cli`) — e.g. the SystemError a numba kernel raises when the interrupt
+    arrives while it runs. A batch that goes on after one bad input must stop for these."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False

@@ -76,11 +76,15 @@ def run(args: argparse.Namespace) -> int:
     import re
     import time
 
-    from ..atomic import write_text_atomic
+    from ..atomic import MARKER, check_replaceable, write_text_atomic
     from ..report import build_html
     from . import table1
 
     outdir = Path(args.outdir)
+    # the link page goes into OUTDIR itself: only into a folder foamt1 made (or a new one)
+    check_replaceable(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    (outdir / MARKER).write_text("written by foamt1 demo\n", encoding="utf-8")
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     # the options `foamt1 table1` would get, every other one at its default (closure test on)

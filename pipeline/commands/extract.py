@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..atomic import atomic_path
     from ..calibrate import calibration_from_scale, load_calibration
-    from ..errors import InputError
+    from ..errors import InputError, interrupted
 
     log = logging.getLogger("foamt1.extract")
     inputs = [Path(p) for p in args.inputs]
@@ -94,6 +94,9 @@ def run(args: argparse.Namespace) -> int:
                                              rotation_deg=args.rotation)
     out = Path(args.output)
     several = len(inputs) > 1
+    if out.exists() and not out.is_dir() and out.suffix.lower() != ".csv":
+        raise InputError("the output exists and is not a .csv file or a folder", where="-o",
+                         fix="give -o NAME.csv (one input) or a folder")
     if several and out.suffix.lower() == ".csv":
         raise InputError("several inputs need an output folder, not a .csv", where="-o",
                          fix="e.g. -o extracted/")
@@ -114,8 +117,15 @@ def run(args: argparse.Namespace) -> int:
             ov = Path(args.overlay) if not several else csv.with_name(f"{name}_overlay.png")
         ovv = Path(args.overlay_video) if (args.overlay_video and not several) else None
         try:
+            if several and csv.exists() and not _ours(csv):  # (a name made up here)
+                raise InputError(f"{csv} exists and is not an l1 table foamt1 wrote (no "
+                                 f"sidecar {csv.with_suffix('.json').name} beside it): not "
+                                 f"overwritten", where=str(inp),
+                                 fix="give another -o, or move that file away")
             res = _one(inp, csv, args, calibration, ov, ovv)
         except Exception as exc:  # one bad input must not stop the batch
+            if interrupted(exc):  # Ctrl-C / SIGTERM inside compiled code
+                raise KeyboardInterrupt from exc
             n_fail += 1
             msg = str(exc) if isinstance(exc, InputError) else (
                 f"{inp}: internal error {type(exc).__name__}: {exc}")
@@ -142,3 +152,15 @@ def run(args: argparse.Namespace) -> int:
     if n_fail == len(inputs):
         return 2
     return 1 if n_fail else 0
+
+
+def _ours(csv: Path) -> bool:
+    """An existing CSV written by ``foamt1 extract`` (its JSON sidecar beside it says so)."""
+    import json
+
+    side = csv.with_suffix(".json")
+    try:
+        meta = json.loads(side.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(meta, dict) and "foamt1_version" in meta

@@ -199,6 +199,14 @@ def _plausibility_notes(table, d1: float, w: float, where: str) -> list[str]:
                          f"used (w = {w:.4g}): " + ("check d2 / d1 and the scale" if r > 1
                                                     else "a record stopped before the plateau, "
                                                     "or check d2 / d1 and the scale"))
+    post = t[t >= 0]
+    if post.size >= 3:
+        dt = float(np.median(np.diff(post)))
+        if post[0] > max(5 * dt, 0.05 * float(post[-1])):
+            notes.append(f"the first point after the T1 is at t_s = {post[0]:.4g} s, "
+                         f"{post[0] / dt:.0f} sampling intervals after t_s = 0: is t_s measured "
+                         f"from the T1? (the fitted T1 offset t0 is only free within a few "
+                         f"intervals; see --t0-window)")
     span = float(t.max()) if t.size else 0.0
     if span > 30:
         notes.append(f"the record lasts {span:.3g} s after the T1; soap-film T1 relaxations "
@@ -229,7 +237,7 @@ def run(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
     from ..atomic import atomic_dir, check_replaceable
-    from ..errors import InputError
+    from ..errors import InputError, interrupted
     from ..fit import _check_positive, fit_global, fit_l1
     from ..report import write_report
 
@@ -289,21 +297,22 @@ def run(args: argparse.Namespace) -> int:
                         res = _with_closure(res, table, meta, path, common, args, n_cl,
                                             Path(work) / f"{name}_closure")
                     title = f"foamt1: {name}"
+                    first: tuple = ()
                     if meta.get("synthetic"):
                         title += " (SYNTHETIC data)"
-                        notes.insert(0, "the input is SYNTHETIC data (rendered or simulated "
-                                     "by foamt1, as its sidecar or flags say), not a "
-                                     "measurement")
-                    if notes:
+                        first = ("the input is SYNTHETIC data (rendered or simulated by "
+                                 "foamt1, as its sidecar or flags say), not a measurement",)
+                    if notes or first:
                         from dataclasses import replace
 
-                        res = replace(res, notes=tuple(res.notes) + tuple(notes))
+                        res = replace(res, notes=first + tuple(res.notes) + tuple(notes))
                     dest = tmp if single else tmp / name
                     write_report(res, dest, overlay_png=overlay, title=title,
                                  comparisons=comps)
                     loaded.append((name, table, d1, w))
                     row.update(status="ok" if res.success else "fit failed", message=res.message,
-                               d1_m=d1, w=w, **_summary_values(res))
+                               synthetic=bool(meta.get("synthetic")), d1_m=d1, w=w,
+                               **_summary_values(res))
                     for c in comps:
                         row.update({f"{k}_{c.model}": v for k, v in _summary_values(c).items()
                                     if k in ("lambda", "lambda_stderr", "aic", "bic", "redchi")})
@@ -311,6 +320,8 @@ def run(args: argparse.Namespace) -> int:
                     row["message"] = str(exc)
                     log.debug("%s", exc)  # (said once, at the end)
                 except Exception as exc:  # one bad input never kills the batch
+                    if interrupted(exc):  # Ctrl-C / SIGTERM inside compiled code
+                        raise KeyboardInterrupt from exc
                     row["message"] = f"{type(exc).__name__}: {exc}"
                     log.error("%s failed:\n%s", path, traceback.format_exc())
                 rows.append(row)
@@ -342,23 +353,29 @@ def run(args: argparse.Namespace) -> int:
                 summary.to_csv(tmp / "summary.csv", index=False)
                 (tmp / "summary.md").write_text(_summary_md(summary), encoding="utf-8")
             elif rows[0]["status"] == "failed":
-                if keep_old:
-                    raise _KeepOld  # (the previous report stays)
                 (tmp / "FAILED.txt").write_text(rows[0]["message"] + "\n", encoding="utf-8")
+            if keep_old and not any(r["status"] == "ok" for r in rows):
+                raise _KeepOld  # nothing fitted: the previous report stays
     except _KeepOld:
-        pass
+        kept = True
+    else:
+        kept = False
     n_bad = sum(r["status"] != "ok" for r in rows)
     if single and rows[0]["status"] == "failed":
         raise InputError(rows[0]["message"].split(": ", 1)[-1], rows[0]["input"])
     for r in rows:  # what happened, on the terminal too (the reports say more)
         if r["status"] == "fit failed":
             where = outdir if single else outdir / r["name"]
-            print(f"foamt1 run: {r['input']}: the fit failed: {r['message']} (see "
-                  f"{where / 'report.md'})", file=sys.stderr)
+            see = "" if kept else f" (see {where / 'report.md'})"
+            print(f"foamt1 run: {r['input']}: {r['message']}{see}", file=sys.stderr)
         elif r["status"] == "failed" and not single:
-            print(f"foamt1 run: {r['input']}: not fitted: {r['message']}", file=sys.stderr)
-    print(f"foamt1 run: {len(rows) - n_bad} of {len(rows)} fit(s) ok; report in {outdir}",
-          file=sys.stderr)
+            print(f"foamt1 run: not fitted: {r['message']}", file=sys.stderr)
+    if kept:
+        print(f"foamt1 run: no fit succeeded: the previous report in {outdir} is kept as it "
+              f"was", file=sys.stderr)
+    else:
+        print(f"foamt1 run: {len(rows) - n_bad} of {len(rows)} fit(s) ok; report in {outdir}",
+              file=sys.stderr)
     return 0 if n_bad == 0 else 1
 
 

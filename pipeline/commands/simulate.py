@@ -49,10 +49,13 @@ def run(args: argparse.Namespace) -> int:
 
     import simulator as sim
 
-    from ..atomic import atomic_path
+    from ..atomic import atomic_path, check_file_output
     from ..errors import InputError
 
     log = logging.getLogger(__name__)
+    check_file_output(args.output)
+    if args.plot:
+        check_file_output(args.plot, "--plot")
     try:
         params = sim.Params(E_hat=args.E_hat, mu_hat=args.mu_hat, Dm_hat=args.Dm_hat,
                             transfer=args.transfer, vertex_drag=args.vertex_drag,

@@ -49,9 +49,11 @@ def run(args: argparse.Namespace) -> int:
 
     import simulator
 
-    from ..atomic import atomic_path
+    from ..atomic import atomic_path, check_file_output
     from ..errors import InputError
     from ..sweep import DEFAULT_OUTPUTS, grid, parse_axis, read_sweep_toml, run_sweep
+
+    check_file_output(args.output)
 
     spec = read_sweep_toml(args.grid) if args.grid else None
     axes: dict[str, list] = {}

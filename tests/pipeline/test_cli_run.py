@@ -51,7 +51,7 @@ def test_batch_one_bad_input_does_not_stop_the_rest(tmp_path, capsys):
     for d in ("a", "b", "global"):
         assert (tmp_path / "out" / d / "report.html").is_file()
     err = capsys.readouterr().err
-    assert err.count("bad.csv: not fitted") == 1 and "3 of 4 fit(s) ok" in err
+    assert err.count("not fitted") == 1 and "3 of 4 fit(s) ok" in err
 
 
 def test_missing_geometry_is_a_clean_error(tmp_path, capsys):
@@ -216,3 +216,40 @@ def test_length_unit_slip_is_refused_and_a_wrong_d2_noted(tmp_path, capsys):
     main(["run", str(src), "--d2", "0.065", *args, "-o", str(tmp_path / "o2")])
     assert "from the equilibrium" in capsys.readouterr().err
     assert "from the equilibrium" in (tmp_path / "o2" / "report.md").read_text()
+
+
+def test_nothing_fitted_keeps_the_previous_report_and_t_offset_is_noted(tmp_path, capsys):
+    """A run in which no fit succeeds (here: every input bad) leaves a previous report as it
+    was; a record whose t_s does not start at the T1 gets a warning."""
+    out = tmp_path / "out"
+    args = ["--gamma-eq", "0.038", "--d2", "0.072", "--model", "ds", "--no-conf",
+            "--cache-dir", "none", "-o", str(out)]
+    a, b = _csv(tmp_path / "a.csv"), _csv(tmp_path / "b.csv", seed=2)
+    assert main(["run", str(a), str(b), *args]) == 0
+    before = (out / "summary.csv").read_text()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("time,length\n0,1\n")
+    assert main(["run", str(bad), str(bad), *args]) == 1
+    assert "previous report" in capsys.readouterr().err
+    assert (out / "summary.csv").read_text() == before
+    late = tmp_path / "late.csv"
+    df = pd.read_csv(a)
+    df.assign(t_s=df["t_s"] + 0.5).to_csv(late, index=False)
+    main(["run", str(late), *args[:-1], str(tmp_path / "o2")])
+    assert "is t_s measured from the T1?" in capsys.readouterr().err
+
+
+def test_extract_batch_never_overwrites_a_file_it_did_not_write(tmp_path, capsys):
+    from pipeline import synthetic as sy
+
+    t = (np.arange(12) + 0.4) / 500.0
+    v = tmp_path / "a.avi"
+    sy.render_experiment(sy.demo_shapes(tau_s=0.02), t, path=v, fps=500.0, pre_t1_s=4 / 500,
+                         width_px=320, seed=1)
+    out = tmp_path / "ex"
+    out.mkdir()
+    (out / "a.csv").write_text("my own table\n")
+    assert main(["extract", str(v), str(v), "-o", str(out), "--no-progress"]) == 1
+    assert (out / "a.csv").read_text() == "my own table\n"
+    assert (out / "a_.csv").is_file()  # the second input (same name) was written
+    assert "not overwritten" in capsys.readouterr().err

@@ -8,6 +8,7 @@ import argparse
 import pytest
 
 from pipeline.commands import demo
+from pipeline.errors import InputError
 
 
 def _page(path, text="x"):
@@ -44,6 +45,7 @@ def test_demo_writes_link_page_after_table1(tmp_path, monkeypatch):
 
     monkeypatch.setattr("pipeline.commands.table1.run", fake_table1_run)
     _page(tmp_path / "out" / "identifiability" / "index.html")
+    (tmp_path / "out" / ".foamt1-output").write_text("")  # (a previous demo's folder)
     ns = argparse.Namespace(outdir=str(tmp_path / "out"), data=None, cache_dir="none",
                             no_conf=False)
     assert demo.run(ns) == 0
@@ -59,6 +61,14 @@ def test_demo_writes_link_page_after_table1(tmp_path, monkeypatch):
     assert "SYNTHETIC" in md
     assert "(table1/index.html)" in md and "(identifiability/index.html)" in md
     assert "(table1/SDS/report.html)" in md
+    # a folder of the user's is not written into
+    user = tmp_path / "mine"
+    user.mkdir()
+    (user / "index.md").write_text("my notes")
+    with pytest.raises(InputError, match="not written by foamt1"):
+        demo.run(argparse.Namespace(outdir=str(user), data=None, cache_dir="none",
+                                    no_conf=False))
+    assert (user / "index.md").read_text() == "my notes"
     assert "total:" in md
     html = (tmp_path / "out" / "index.html").read_text()
     assert '<a href="table1/SDS/report.html">' in html
