@@ -335,6 +335,8 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         msg += f"; reading stopped at frame {stopped_at} of {n_total} ({stop_reason})"
     synthetic = None
     sc = Path(src + ".synthetic.json")
+    if not sc.exists():  # (a symbolic link to the video: the marker sits beside the target)
+        sc = Path(str(Path(src).resolve()) + ".synthetic.json")
     if sc.exists():
         try:
             synthetic = bool(json.loads(sc.read_text()).get("synthetic", False))

@@ -208,11 +208,13 @@ def validate_l1_table(df, *, where: str = "table", px_per_m: float | None = None
                          f"{float(t[after][i])!r})", where, "lengths must be > 0")
     k = max(3, n_after // 10)
     head, tail = la[:k], la[-k:]
-    noise = float(np.median(np.abs(np.diff(la)))) / math.sqrt(2) + 1e-300
+    noise = float(np.median(np.abs(np.diff(la)))) / math.sqrt(2)
     rise = float(np.median(tail) - np.median(head))
-    if not rise > 3 * noise:
+    if not (rise > 3 * noise and rise > 0):
         raise InputError(f"no relaxation visible: l1 rises by {rise:.3g} from the first to the "
-                         f"last tenth of the record, within 3 noise levels ({noise:.3g})",
+                         f"last tenth of the record, within 3 noise levels ({noise:.3g})"
+                         if noise > 0 else f"no relaxation visible: l1 does not grow from the "
+                         f"first to the last tenth of the record (rise {rise:.3g})",
                          where, "check the T1 time and that the record covers the relaxation")
     out = pd.DataFrame({"t_s": t, length_out: l1})
     if "l1_err_m" in num and unit == "m":
@@ -257,11 +259,18 @@ def read_l1_csv(path: str | os.PathLike, *, px_per_m: float | None = None,
         raise InputError("file not found", str(p), "check the path")
     sep, decimal_comma = _dialect(p)
     try:
-        df = pd.read_csv(p, dtype=str, keep_default_na=False, comment="#", sep=sep)
+        try:
+            df = pd.read_csv(p, dtype=str, keep_default_na=False, comment="#", sep=sep)
+        except UnicodeDecodeError:  # (a Latin-1 export: the header may hold a degree sign)
+            df = pd.read_csv(p, dtype=str, keep_default_na=False, comment="#", sep=sep,
+                             encoding="latin-1")
     except (OSError, ValueError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read as CSV ({type(exc).__name__}: {exc})", str(p),
                          "the file must be a comma-separated table with a header row") from None
     df.columns = [str(c).strip().lstrip("\ufeff") for c in df.columns]
+    if any(ch < " " and ch not in "\t\r\n" for c in df.columns for ch in c):
+        raise InputError("not a text table (control characters in its first line)", str(p),
+                         "give the CSV of l1(t); a video goes to foamt1 run/extract as it is")
     if len(df.columns) and all(_is_number(c) for c in df.columns):
         raise InputError(f"the first line holds numbers ({', '.join(df.columns[:3])}), not "
                          f"column names: the file has no header row", str(p),
@@ -379,6 +388,10 @@ def load_input(path: str | os.PathLike, *, workdir: str | os.PathLike,
     if p.is_dir() or p.suffix.lower() in VIDEO_SUFFIXES:
         if not p.exists():
             raise InputError("input not found", str(p), "check the path")
+        if p.is_dir() and any((p / f).is_file() for f in ("report.md", "summary.csv",
+                                                          "index.md")):
+            raise InputError("this is a foamt1 report folder, not a folder of frames", str(p),
+                             "give the video, the frame folder or the l1 CSV it was made from")
         try:
             from .extract import extract
         except ImportError:

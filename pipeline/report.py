@@ -294,7 +294,10 @@ def build_html(md: str, images: dict[str, bytes]) -> str:
     style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto;line-height:1.4}"
              "table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:2px 6px}"
              "pre{background:#f6f6f6;padding:0.5em;overflow-x:auto;font-size:85%}")
-    return ("<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>foamt1 report</title>"
+    first = next((ln[2:].strip() for ln in md.splitlines() if ln.startswith("# ")),
+                 "foamt1 report")
+    return ("<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\">"
+            f"<title>{html.escape(first)}</title>"
             f"<style>{style}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")
 
 

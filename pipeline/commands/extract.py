@@ -144,6 +144,9 @@ def run(args: argparse.Namespace) -> int:
                      "n_frames": res.meta["n_frames"], "n_ok": res.meta["n_ok"],
                      "t1_frame": res.meta["t1_frame"], "stopped_at": res.meta["stopped_at"],
                      "message": res.message})
+    if args.save_calibration and not saved_cal:
+        print(f"foamt1 extract: --save-calibration: no input was extracted, "
+              f"{args.save_calibration} not written", file=sys.stderr)
     if several:
         with atomic_path(out / "summary.csv") as tmp:
             pd.DataFrame(rows).to_csv(tmp, index=False)

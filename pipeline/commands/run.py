@@ -145,29 +145,29 @@ def _check_options(args) -> None:
 
     lo, hi = GAMMA_RANGE_N_PER_M
     if not lo <= args.gamma_eq <= hi:
-        raise InputError(f"--gamma-eq {args.gamma_eq:g} N/m is not the surface tension of a "
-                         f"soap solution (water: 0.072 N/m)", "--gamma-eq",
+        raise InputError(f"{args.gamma_eq:g} N/m is not the surface tension of a soap "
+                         f"solution (water: 0.072 N/m)", "--gamma-eq",
                          "give it in N/m, e.g. --gamma-eq 0.038 for 38 mN/m")
     for opt, v in (("--d1", args.d1), ("--d2", args.d2)):
         if v is not None and not 0 < v <= MAX_SPACING_M:
-            raise InputError(f"{opt} {v:g} m is not a pin spacing of the device", opt,
+            raise InputError(f"{v:g} m is not a pin spacing of the device", opt,
                              f"give it in metres, e.g. {opt} 0.04 for 4 cm")
     if args.w is not None and not 1 / math.sqrt(3) < args.w < 20:
-        raise InputError(f"--w {args.w:g}: w = d2/d1 must exceed 1/sqrt(3) = 0.577 (the new "
-                         f"film has no length otherwise) and be a ratio, not a length", "--w")
+        raise InputError(f"{args.w:g}: w = d2/d1 must exceed 1/sqrt(3) = 0.577 (the new film "
+                         f"has no length otherwise) and be a ratio, not a length", "--w")
     for m in [args.model, *_compare_models(args)]:
         if str(m).lower() not in SHAPE_PARAMS:
             where = "--model" if m == args.model else "--compare"
             raise InputError(f"unknown model {m!r}", where,
                              f"choose one of {', '.join(SHAPE_PARAMS)}")
     if args.region_n < 3:
-        raise InputError(f"--region-n {args.region_n}: the confidence region needs at least "
-                         f"3 grid points per axis", "--region-n", "e.g. --region-n 9 (default)")
+        raise InputError(f"{args.region_n}: the confidence region needs at least 3 grid "
+                         f"points per axis", "--region-n", "e.g. --region-n 9 (default)")
     if args.t0_window_s is not None and not args.t0_window_s >= 0:
-        raise InputError(f"--t0-window {args.t0_window_s:g} s: a bound on |t0| is >= 0",
+        raise InputError(f"{args.t0_window_s:g} s: a bound on |t0| is >= 0",
                          "--t0-window", "0 fixes t0 = 0; omit it for two frame intervals")
     if getattr(args, "closure", 0) < 0:
-        raise InputError(f"--closure {args.closure}: a number of replicas is >= 0", "--closure")
+        raise InputError(f"{args.closure}: a number of replicas is >= 0", "--closure")
 
 
 def _plausibility_notes(table, d1: float, w: float, where: str) -> list[str]:

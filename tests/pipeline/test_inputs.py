@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from pipeline.errors import InputError, QualityWarning
-from pipeline.inputs import read_l1_csv, validate_l1_table
+from pipeline.inputs import load_input, read_l1_csv, validate_l1_table
 
 
 def _curve(n=60):
@@ -103,7 +103,7 @@ def test_mostly_nan_and_missing_file(tmp_path):
 
 
 def test_load_input_and_device_geometry(tmp_path):
-    from pipeline.inputs import device_geometry, load_input
+    from pipeline.inputs import device_geometry
 
     t, l1 = _curve()
     p = _write(tmp_path, pd.DataFrame({"t_s": t, "l1_m": l1}))
@@ -167,3 +167,20 @@ def test_spreadsheet_dialects_are_read_or_explained(tmp_path):
     (tmp_path / "quoted.csv").write_text('t_s,l1_m\n"0,0","0,005"\n')
     with pytest.raises(InputError, match="decimal comma"):
         read_l1_csv(tmp_path / "quoted.csv")
+
+
+def test_latin1_binary_and_report_folder_inputs(tmp_path):
+    t, l1 = _curve()
+    p = tmp_path / "lat.csv"
+    df = pd.DataFrame({"t_s": t, "l1_m": l1, "note": ["5 \u00b0C"] * len(t)})
+    df.to_csv(p, index=False, encoding="latin-1")
+    assert len(read_l1_csv(p).table) == int(np.sum(np.isfinite(l1)))
+    b = tmp_path / "bin.csv"
+    b.write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(InputError, match="not a text table"):
+        read_l1_csv(b)
+    rep = tmp_path / "rep"
+    rep.mkdir()
+    (rep / "report.md").write_text("# foamt1: x")
+    with pytest.raises(InputError, match="report folder"):
+        load_input(rep, workdir=tmp_path)
