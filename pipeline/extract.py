@@ -244,6 +244,12 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         cal = calibration
         ref_img = last_img if last_img is not None else first
         app = estimate_appearance(ref_img, cal)
+        snr = (app.amplitude - app.base) / app.noise if app.noise > 0 else math.inf
+        if snr < MIN_SNR:
+            warnings.append(
+                f"the films stand only {snr:.1f}x above the image noise (ridge peak / noise; "
+                f"the benchmark's noisy look has 10, l1 RMS error 0.2 px; at 5-6.5 the audit "
+                f"measured 0.33-0.43 px, about twice the l1_err_px estimates)")
         # --- detection loop
         it = gen if head is None else itertools.chain([head], gen)
         if progress:
@@ -432,6 +438,12 @@ def _rest_place(dets, idxs, pins_flags, pins_seen, cal, *, tol_px: float = 0.5,
     # the one nearest the median
     d = [float(np.max(np.abs(pins_seen[r][2:].ravel() - med))) for r in cand]
     return int(idxs[cand[int(np.argmin(d))]])
+
+
+#: below this film contrast-to-noise ratio (ridge peak above background / ridge noise) a
+#: video gets a warning: l1 errors exceed the 0.3 px target (session-6 audit: 0.33 px at 6.5,
+#: 0.43 px at 5.1; 0.20 px at 10.2, the benchmark's noisy look)
+MIN_SNR = 8.0
 
 
 class _LastFrame(threading.Thread):

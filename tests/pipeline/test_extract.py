@@ -233,6 +233,28 @@ def test_float_frames_in_0_to_1_and_frames_without_films(moving_rod_frames):
         extract(blank, calibration=cal, fps=FPS)
 
 
+def test_faint_films_get_a_warning(moving_rod_frames, tmp_path):
+    """Films at 5 % contrast (MJPG, as in the audit): l1 is still measured, but its errors
+    exceed the target (0.33 px RMS in the audit): the message and sidecar warn; a normal video
+    has no warning."""
+    import cv2
+
+    t = (np.arange(30) + 0.37) / FPS
+    look = dataclasses.replace(sy.LOOKS["backlit"], film_level=0.05, noise=0.01)
+    _, fr = sy.render_frames(sy.demo_shapes(tau_s=0.06, bow=0.08), t, fps=FPS,
+                             pre_t1_s=10 / FPS, seed=7, look=look)
+    path = tmp_path / "faint_synthetic.avi"
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), FPS,
+                         (fr.shape[2], fr.shape[1]), True)
+    for f in fr:
+        vw.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
+    vw.release()
+    res = extract(path, keep_detections=False)
+    assert res.table["ok"].sum() >= 25
+    assert any("above the image noise" in w for w in res.meta["warnings"])
+    assert extract(moving_rod_frames[1], fps=FPS).meta["warnings"] == []
+
+
 def test_small_pins_fast_rod_are_refound():
     """Sliding pins moving more than their radius per frame before the T1 (small pins, fast
     rod): they are found again, the post-T1 frames are all measured."""
