@@ -381,8 +381,15 @@ def _detect_all(it, cal, app, pins0, fixed_side: str):
     prior = before = None
     P = pins0
     P_prev = None
-    for i, img in it:
+    checked = -RECHECK_FRAMES if cal is not None and cal.has_pins else None
+    for n, (i, img) in enumerate(it):
         flag_pins = False
+        if P is None and checked is not None and n - checked >= RECHECK_FRAMES:
+            # settled pins looked at again now and then: a rod moved after it settled (the next
+            # run started, a knock) is tracked and flagged from here
+            checked = n
+            if not pins_settled(img, cal.pins_px, cal.pin_radius_px, which=(2, 3)):
+                P = cal.pins_px.copy()
         if P is not None:
             # settled at the calibrated place? (sliding pins re-centred from there; asked in
             # every frame: a track that drifted off the pins is caught here)
@@ -439,6 +446,9 @@ def _rest_place(dets, idxs, pins_flags, pins_seen, cal, *, tol_px: float = 0.5,
     d = [float(np.max(np.abs(pins_seen[r][2:].ravel() - med))) for r in cand]
     return int(idxs[cand[int(np.argmin(d))]])
 
+
+#: frames between two checks that settled sliding pins are still at their calibrated place
+RECHECK_FRAMES = 10
 
 #: below this film contrast-to-noise ratio (ridge peak above background / ridge noise) a
 #: video gets a warning: l1 errors exceed the 0.3 px target (session-6 audit: 0.33 px at 6.5,

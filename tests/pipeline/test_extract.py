@@ -207,6 +207,33 @@ def test_sliding_pins_resting_away_from_the_last_frame_recalibrate(moving_rod_fr
     assert any("rest" in w for w in res.meta["warnings"])
 
 
+def test_rod_moved_again_at_the_end_is_tracked_and_flagged(moving_rod_frames):
+    """The next run starts: the sliding pins move back (0.08 d1) over the last 15 frames. The
+    video is calibrated where they rested during the relaxation, and the settled pins are
+    looked at again every few frames, so the end frames are flagged pins_moved (they were
+    not: a settled pin was never checked again)."""
+    truth, fr = moving_rod_frames
+    H = np.array(truth.attrs["homography_d1_to_px"])
+    w0 = math.sqrt(3.0)
+    end = []
+    for k in range(15):
+        w = w0 - 0.08 * min(1.0, (k + 1) / 4)
+        sh = sy.demo_shapes(w=w, tau_s=0.02, bow=0.08)
+        pins = np.array([[-w0 / 2, -0.5], [-w0 / 2, 0.5], [-w0 / 2 + w, -0.5],
+                         [-w0 / 2 + w, 0.5]])
+        _, f = sy.render_frames(lambda t, sh=sh, dx=(w - w0) / 2: [p + [dx, 0.0]
+                                                                   for p in sh(t)],
+                                [5.0], fps=FPS, width_px=400, seed=30 + k, homography=H,
+                                pins=pins)
+        end.append(f)
+    video = np.concatenate([fr, *end])
+    res = extract(video, fps=FPS)
+    assert res.calibration.w == pytest.approx(w0, rel=1e-3)
+    flagged = res.table["flags"].str.contains("pins_moved").to_numpy()
+    assert flagged[-15:].sum() >= 5
+    assert res.table["ok"].to_numpy()[10:-15].all()
+
+
 def test_pins_cut_by_the_image_border_are_refused(moving_rod_frames):
     """Half-discs at the border were taken as pins: scale 1.3 % off, w 1.71, no row ok and no
     word why. Now a clear error naming the way out (--scale / --calibration)."""
