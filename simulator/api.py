@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from .params import Geometry, Params
 from .result import SimResult
 
@@ -56,10 +58,15 @@ def simulate(model: str = "vfst", params: Params | None = None,
         raise ValueError(f"params must be a simulator.Params, got {type(params).__name__}")
     if not isinstance(geometry, Geometry):
         raise ValueError(f"geometry must be a simulator.Geometry, got {type(geometry).__name__}")
-    if t_end is not None and not (float(t_end) > 0):
-        raise ValueError(f"t_end must be > 0 or None (run to equilibrium), got {t_end!r}")
-    if not float(eq_tol) > 0:
+    if t_end is not None and not (math.isfinite(float(t_end)) and float(t_end) > 0):
+        raise ValueError(f"t_end must be a finite time > 0 (units of T_lambda) or None (run to "
+                         f"equilibrium), got {t_end!r}")
+    if not (math.isfinite(float(eq_tol)) and float(eq_tol) > 0):
         raise ValueError(f"eq_tol must be > 0, got {eq_tol!r}")
+    if any(not math.isfinite(float(x)) for x in snapshot_times):
+        raise ValueError(f"snapshot_times must be finite times, got {list(snapshot_times)!r}")
+    if not (math.isfinite(float(t_max)) and float(t_max) > 0):
+        raise ValueError(f"t_max must be a finite time > 0 (units of T_lambda), got {t_max!r}")
     if key == "ds":
         from .ds import simulate_ds
 

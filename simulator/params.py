@@ -17,6 +17,8 @@ VERTEX_DRAGS = ("normal", "sum", "half")
 
 
 def _check_finite(name: str, value: float) -> float:
+    if isinstance(value, bool):  # (float(True) is 1.0: a flag passed by mistake)
+        raise ValueError(f"{name} must be a number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -150,9 +152,17 @@ class Geometry:
         l0 = _check_finite("l0", self.l0)
         if l0 <= 0:
             raise ValueError(f"l0 (initial new-film length) must be > 0, got {self.l0!r}")
+        # a pair of coincident pins, or pairs on top of each other, is no device (w would be
+        # 0/0 or 0: NaN slips through the comparison below)
+        gap = (float(np.linalg.norm(pins[1] - pins[0])), float(np.linalg.norm(pins[3] - pins[2])))
+        mid = float(np.linalg.norm(0.5 * (pins[2] + pins[3]) - 0.5 * (pins[0] + pins[1])))
+        if min(gap) <= 0 or mid <= 0:
+            raise ValueError(f"pins must form two pairs of distinct pins, the pairs apart "
+                             f"(pair spacings {gap[0]:.6g}, {gap[1]:.6g}; pair distance "
+                             f"{mid:.6g}), got {pins.tolist()}")
         # Equilibrium exists only if the lateral films can meet at 120 degrees: w > 1/sqrt(3).
         w = self.w
-        if w <= 1 / math.sqrt(3.0):
+        if not w > 1 / math.sqrt(3.0):
             raise ValueError(
                 f"pin spacing ratio w = d2/d1 = {w:.6g} has no post-T1 equilibrium; "
                 f"need w > 1/sqrt(3) = {1 / math.sqrt(3.0):.6f}"

@@ -122,20 +122,37 @@ class SimResult:
             out = np.where(t > ts[-1], np.nan, out)
         return np.where(t < ts[0], np.nan, out)
 
-    def time_to_fraction(self, p: float) -> float:
+    def time_to_fraction(self, p: float, l1_final: float | None = None) -> float:
         """First time at which l1 reaches the fraction ``p`` of its final length.
 
         ``p = 0.8`` is the paper's t80. Linear interpolation between recorded steps.
 
+        Parameters
+        ----------
+        p : float
+            Fraction in (0, 1].
+        l1_final : float, optional
+            The final length (units of d1). Default: the run's last l1, which is the final
+            length only if the run reached equilibrium.
+
         Raises
         ------
         ValueError
-            If ``p`` is not in (0, 1] or l1 never reaches ``p * l1_final``.
+            If ``p`` is not in (0, 1], l1 never reaches ``p * l1_final``, or the run stopped
+            before equilibrium (``t_end`` / ``t_max``) and no ``l1_final`` is given (its last
+            l1 is not the final length: the time would be silently too early).
         """
         if not 0 < p <= 1:
             raise ValueError(f"p must be in (0, 1], got {p!r}")
         ts, ls = self.columns["t"], self.columns["l1"]
-        target = p * self.l1_final
+        if l1_final is None:
+            if not self.reached_equilibrium:
+                raise ValueError(
+                    f"the run stopped at t = {float(ts[-1]):.6g} before equilibrium, so its "
+                    f"last l1 is not the final length; run to equilibrium (t_end=None) or "
+                    f"give l1_final (e.g. Geometry.l1_equilibrium_estimate())")
+            l1_final = self.l1_final
+        target = p * float(l1_final)
         idx = np.nonzero(ls >= target)[0]
         if idx.size == 0:
             raise ValueError(f"l1 never reaches {p:g} of its final length in this run")
