@@ -18,6 +18,18 @@ from pipeline.l1table import L1_COLUMNS, read_l1_csv
 FPS = 500.0
 
 
+def _write_mjpg(path, frames, fps: float = FPS):
+    """Grey frames -> an MJPG file (as a lab's camera software would write them)."""
+    import cv2
+
+    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps,
+                         (frames.shape[2], frames.shape[1]), True)
+    for f in frames:
+        vw.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
+    vw.release()
+    return path
+
+
 @pytest.fixture(scope="module")
 def video(tmp_path_factory):
     d = tmp_path_factory.mktemp("vid")
@@ -130,18 +142,10 @@ def test_relaxation_within_a_frame_gives_no_wrong_ok_row(tmp_path):
     motion" (two different pairs of points), accepted a vertex 24 px from the prediction and
     gave an ok row 82 px short (found by the session-6 audit). The band now gets no motion term
     across the T1, and a frame whose fits leave l1 uncertain by > 1 px is not ok."""
-    import cv2
-
-    fps = 500.0
-    t = (np.arange(150) + 0.37) / fps
-    truth, fr = sy.render_frames(sy.demo_shapes(tau_s=0.0014, bow=0.08), t, fps=fps,
-                                 pre_t1_s=10 / fps, seed=7)
-    path = tmp_path / "fast_relaxation_synthetic.avi"
-    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps,
-                         (fr.shape[2], fr.shape[1]), True)
-    for f in fr:
-        vw.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
-    vw.release()
+    t = (np.arange(150) + 0.37) / FPS
+    truth, fr = sy.render_frames(sy.demo_shapes(tau_s=0.0014, bow=0.08), t, fps=FPS,
+                                 pre_t1_s=10 / FPS, seed=7)
+    path = _write_mjpg(tmp_path / "fast_relaxation_synthetic.avi", fr)
     res = extract(path, keep_detections=False)
     m = res.table.merge(truth[["frame", "l1_px"]], on="frame", suffixes=("", "_true"))
     ok = m[m["ok"]]
@@ -264,18 +268,11 @@ def test_faint_films_get_a_warning(moving_rod_frames, tmp_path):
     """Films at 5 % contrast (MJPG, as in the audit): l1 is still measured, but its errors
     exceed the target (0.33 px RMS in the audit): the message and sidecar warn; a normal video
     has no warning."""
-    import cv2
-
     t = (np.arange(30) + 0.37) / FPS
     look = dataclasses.replace(sy.LOOKS["backlit"], film_level=0.05, noise=0.01)
     _, fr = sy.render_frames(sy.demo_shapes(tau_s=0.06, bow=0.08), t, fps=FPS,
                              pre_t1_s=10 / FPS, seed=7, look=look)
-    path = tmp_path / "faint_synthetic.avi"
-    vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), FPS,
-                         (fr.shape[2], fr.shape[1]), True)
-    for f in fr:
-        vw.write(cv2.cvtColor(f, cv2.COLOR_GRAY2BGR))
-    vw.release()
+    path = _write_mjpg(tmp_path / "faint_synthetic.avi", fr)
     res = extract(path, keep_detections=False)
     assert res.table["ok"].sum() >= 25
     assert any("above the image noise" in w for w in res.meta["warnings"])
