@@ -117,6 +117,12 @@ def stages_for(dt: float, rho: float) -> int:
     return s
 
 
+#: a run that needs more right-hand-side evaluations than this stops with a SimulationError
+#: (~1.5 min at ~50 us each): a default run needs ~8e3, mu_hat = 1e-3 ~1.1e5, 1e-4 ~7e5 (35 s);
+#: mu_hat = 1e-8 or E_hat = 1e6 would otherwise run for hours (session-6 audit)
+MAX_RHS = 2_000_000
+
+
 @dataclass
 class RunLog:
     """What happened during a run (mutable, internal)."""
@@ -221,6 +227,12 @@ def integrate(net: Network, params, model: str, *, t_end: float | None, t_max: f
     bdf_t0 = rkc_rate = 0.0
     bdf_rhs0 = bdf_step0 = 0
     while True:
+        if log.n_rhs > MAX_RHS:
+            raise SimulationError(
+                f"too stiff for the stepper: {log.n_rhs} right-hand-side evaluations by t = "
+                f"{t:.4g} (a default run needs ~8e3, mu_hat = 1e-4 ~7e5); the parameters are "
+                f"far outside the range it is built for (e.g. mu_hat << 1e-3, E_hat or Dm_hat "
+                f">> 1e3)", t=t, quantity="rhs evaluations", value=float(log.n_rhs))
         # ---- equilibrium / stop checks
         if t_end is None:
             sp, dn = dyn.max_rates(y, f0)

@@ -43,3 +43,16 @@ def test_time_to_fraction_needs_a_final_length_for_a_truncated_run():
     full = sim.simulate("vf")
     t_trunc = r.time_to_fraction(0.3, l1_final=lf)
     assert abs(t_trunc - full.time_to_fraction(0.3)) < 0.01
+
+
+def test_a_far_too_stiff_run_stops_with_a_clear_error(monkeypatch):
+    """mu_hat = 1e-8 used to run for hours; the work cap (here lowered so that the test is
+    quick) ends it with a SimulationError that says why."""
+    import pytest
+
+    import simulator as sim
+    import simulator.integrate as integ
+
+    monkeypatch.setattr(integ, "MAX_RHS", 20_000)
+    with pytest.raises(sim.SimulationError, match="too stiff"):
+        sim.simulate("vfst", sim.Params(mu_hat=1e-8), t_end=0.5)
