@@ -259,12 +259,15 @@ def read_l1_csv(path: str | os.PathLike, *, px_per_m: float | None = None,
         raise InputError("file not found", str(p), "check the path")
     sep, decimal_comma = _dialect(p)
     try:
-        try:
-            df = pd.read_csv(p, dtype=str, keep_default_na=False, comment="#", sep=sep)
-        except UnicodeDecodeError:  # (a Latin-1 export: the header may hold a degree sign)
-            df = pd.read_csv(p, dtype=str, keep_default_na=False, comment="#", sep=sep,
-                             encoding="latin-1")
-    except (OSError, ValueError, UnicodeDecodeError) as exc:
+        # UTF-8, else Latin-1 (an older spreadsheet export: its header may hold a degree sign)
+        for enc in ("utf-8", "latin-1"):
+            try:
+                df = pd.read_csv(p, dtype=str, keep_default_na=False, comment="#", sep=sep,
+                                 encoding=enc)
+                break
+            except UnicodeDecodeError:
+                continue
+    except (OSError, ValueError) as exc:
         raise InputError(f"cannot read as CSV ({type(exc).__name__}: {exc})", str(p),
                          "the file must be a comma-separated table with a header row") from None
     df.columns = [str(c).strip().lstrip("\ufeff") for c in df.columns]
