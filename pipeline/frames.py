@@ -94,6 +94,9 @@ def _map_luma(y: np.ndarray, how: str) -> np.ndarray:
     return cv2.addWeighted(y, _LIM_SCALE, y, 0.0, -16.0 * _LIM_SCALE)
 
 
+#: frames decoded per block in sequential reading (:meth:`VideoFrames._read_block`)
+READ_BLOCK = 4
+
 _ONCE_WARNING_SEEN = False
 #: a frame that was read ahead and could not be decoded (reading stops there, as it would have)
 _NO_FRAME = object()
@@ -439,6 +442,9 @@ class VideoFrames(FrameSequence):
             raise InputError("no frame could be decoded (empty, truncated or not a video)",
                              where=str(self.path), fix="check the file plays in a video player")
         self._first = _to_grey(first)
+        # what the capture returns (sequential reading decodes into blocks of this shape)
+        self._raw_like = (first.shape, first.dtype)
+        self._block = None  # reused block of raw frames (see _read_block)
         self._luma = None
         self._pos = 1  # next frame _read returns
         self._ahead = None  # frame _pos, already read from the capture (or None)
@@ -448,6 +454,7 @@ class VideoFrames(FrameSequence):
             if hit is not None:
                 self._cap.release()
                 self._cap, self._first, self._ahead, self._luma = hit
+                self._raw_like = (self._first.shape, self._first.dtype)
                 self.grey_source = {
                     "full": "luma plane (full range)",
                     "limited": "luma plane (limited range, scaled to 0-255)",
@@ -499,12 +506,59 @@ class VideoFrames(FrameSequence):
                 yield 0, self._first.copy()
                 i = 1
             self._seek(i)
-            while i < stop:
+            if self._ahead is not None and i < stop:
                 img = self._read()
                 yield i, img
                 if img is None:
                     return
                 i += 1
+            while i < stop:
+                for img in self._read_block(min(READ_BLOCK, stop - i)):
+                    yield i, img
+                    if img is None:
+                        return
+                    i += 1
+
+    def _read_block(self, n: int) -> list:
+        """The next ``n`` frames in order, grey (a None last where reading failed).
+
+        They are decoded into one block and mapped to grey with one OpenCV call: each call
+        hands the GIL to the detector's thread and waits to get it back (~0.1 ms per frame on 2
+        cores), which made the grey map cost three times its own time per frame.
+        """
+        shape, dtype = self._raw_like
+        # identity maps (full-range luma) hand out views of the block: a fresh one each time
+        reuse = self._luma not in ("full", "grey16")
+        blk = self._block if reuse else None
+        if blk is None or len(blk) < n:
+            blk = np.empty((max(n, READ_BLOCK),) + shape, dtype)
+            if reuse:
+                self._block = blk
+        k, odd, failed = 0, None, False
+        while k < n:
+            ok, img = self._cap.read(blk[k])
+            self._pos += 1
+            if not ok or img is None:
+                failed = True
+                break
+            if not np.shares_memory(img, blk[k]):
+                odd = img  # another size than frame 0: OpenCV gave it an array of its own
+                break
+            k += 1
+        out = []
+        if k:
+            h, w = self.frame_shape
+            flat = blk[:k].reshape((k * h,) + blk.shape[2:])
+            g = _to_grey(flat) if self._luma is None else _map_luma(flat, self._luma)
+            if reuse and np.shares_memory(g, blk):
+                g = g.copy()  # (a backend giving grey frames: the block is read into again)
+            g = g.reshape(k, h, w)
+            out = [g[j] for j in range(k)]
+        if odd is not None:
+            out.append(_to_grey(odd) if self._luma is None else _map_luma(odd, self._luma))
+        elif failed:
+            out.append(None)
+        return out
 
     def close(self) -> None:
         cap = getattr(self, "_cap", None)

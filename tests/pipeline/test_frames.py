@@ -352,3 +352,30 @@ def test_frame_folder_with_missing_files_is_refused(tmp_path):
     for t in (1000, 1033, 1067, 1100, 1134, 1166, 1201):
         cv2.imwrite(str(stamps / f"cam_{t}.png"), img)
     assert len(open_frames(stamps, fps=30.0)) == 7
+
+
+@pytest.mark.parametrize("codec, ext, grey, how", [("mp4v", ".mp4", "auto", "limited"),
+                                                   ("MJPG", ".avi", "auto", "full"),
+                                                   ("MJPG", ".avi", "bgr", None)])
+def test_block_decoding_hands_out_frames_that_stay_put(tmp_path, codec, ext, grey, how):
+    """Sequential reading decodes blocks of READ_BLOCK frames into one reused buffer and maps
+    them with one call: every frame handed out must stay what it was when later blocks are
+    read, equal to random access of the same frame, from any start and with a last block
+    that is not full."""
+    from pipeline import frames as fm
+
+    p = tmp_path / f"v{ext}"
+    n = 4 * fm.READ_BLOCK + 3
+    _write_video(p, n=n, w=96, codec=codec)  # (the bar moves 4 px a frame)
+    with open_frames(p, grey=grey) as v:
+        assert v._luma == how
+        for start in (0, 1, 2, 5):
+            kept = list(v.iter_frames(start))
+            assert [i for i, _ in kept] == list(range(start, n))
+            assert [_bar(f) for _, f in kept] == list(range(start, n))
+            for i, f in kept:
+                assert f.shape == (48, 96) and f.flags.c_contiguous
+                np.testing.assert_array_equal(f, v[i])
+        a, b = [f for _, f in v.iter_frames(0, 2)]
+        a[:] = 0  # frames do not share memory with each other
+        assert _bar(b) == 1
