@@ -9,7 +9,8 @@ INPUT is a CSV of l1(t) (see :mod:`pipeline.inputs`) or a video / folder of fram
 :mod:`pipeline.extract`, runs first). With one input, OUTDIR is the report; with several, OUTDIR
 holds one report per input (``OUTDIR/<name>/``), a combined ``summary.csv`` / ``summary.md``
 and, with ``--global``, ``OUTDIR/global/``. One failed input is reported in the summary
-without stopping the others. OUTDIR is written atomically.
+without stopping the others; a path given twice is taken once, and ``--global`` refuses two
+files with the same bytes. OUTDIR is written atomically.
 
 For video input the fit is followed by a closure test (``--closure N``, default
 :data:`CLOSURE_DEFAULT`; :mod:`pipeline.closure`): N SYNTHETIC replicas of the run are
@@ -214,6 +215,46 @@ def _plausibility_notes(table, d1: float, w: float, where: str) -> list[str]:
     return notes
 
 
+def _unique_inputs(inputs: list[str], global_fit: bool) -> list[str]:
+    """``inputs`` with a path given twice kept once (said on the terminal); with
+    ``global_fit``, two files with the same bytes are refused (the global fit would count one
+    record twice and understate its uncertainties)."""
+    import hashlib
+    import os
+
+    from ..errors import InputError
+
+    seen: dict[str, str] = {}
+    out = []
+    for p in inputs:
+        key = os.path.realpath(p)
+        if key in seen:
+            print(f"foamt1 run: warning: {p} is given twice (as {seen[key]}): taken once",
+                  file=sys.stderr)
+            continue
+        seen[key] = p
+        out.append(p)
+    if global_fit:
+        digests: dict[tuple, str] = {}
+        for p in out:
+            try:
+                if not os.path.isfile(p):
+                    continue  # (a frame folder; missing files are reported by the run)
+                h = hashlib.sha256()
+                with open(p, "rb") as f:
+                    for chunk in iter(lambda: f.read(1 << 20), b""):
+                        h.update(chunk)
+            except OSError:
+                continue
+            key = (os.path.getsize(p), h.hexdigest())
+            if key in digests:
+                raise InputError(f"{p} and {digests[key]} hold the same data (identical "
+                                 f"files): the global fit would count that record twice",
+                                 where=p, fix="give each record once")
+            digests[key] = p
+    return out
+
+
 def _compare_models(args) -> list[str]:
     c = str(args.compare).strip().lower()
     if c == "none":
@@ -251,6 +292,7 @@ def run(args: argparse.Namespace) -> int:
     cache = None if str(args.cache_dir).lower() == "none" else args.cache_dir
     sim_params = _sim_params(args)
     compare = _compare_models(args)
+    args.inputs = _unique_inputs(list(args.inputs), args.global_fit)
     single = len(args.inputs) == 1 and not args.global_fit
     rows, loaded = [], []
     outdir = Path(args.outdir)

@@ -253,3 +253,29 @@ def test_extract_batch_never_overwrites_a_file_it_did_not_write(tmp_path, capsys
     assert (out / "a.csv").read_text() == "my own table\n"
     assert (out / "a_.csv").is_file()  # the second input (same name) was written
     assert "not overwritten" in capsys.readouterr().err
+
+
+def test_an_input_given_twice_is_fitted_once_and_copies_are_refused_for_global(tmp_path,
+                                                                                capsys):
+    """The same path twice: taken once, said on the terminal (a global fit would have counted
+    it twice). Two files with the same bytes under --global: refused before any work, naming
+    both."""
+    import shutil
+
+    a = _csv(tmp_path / "a.csv", w=1.6)
+    b = _csv(tmp_path / "b.csv", w=1.6, seed=1)
+    common = ["--gamma-eq", "0.038", "--w", "1.6", "--model", "ds", "--no-conf",
+              "--cache-dir", "none"]
+    rc = main(["run", str(a), str(b), str(tmp_path / "." / "a.csv"), "--global", *common,
+               "-o", str(tmp_path / "out")])
+    assert rc == 0
+    s = pd.read_csv(tmp_path / "out" / "summary.csv")
+    assert list(s["name"]) == ["a", "b", "global"]
+    assert s.set_index("name").loc["global", "input"] == "a+b"
+    assert "is given twice" in capsys.readouterr().err
+    shutil.copy(a, tmp_path / "copy_of_a.csv")
+    rc = main(["run", str(a), str(b), str(tmp_path / "copy_of_a.csv"), "--global", *common,
+               "-o", str(tmp_path / "out2")])
+    err = capsys.readouterr().err
+    assert rc != 0 and "same data" in err and "copy_of_a.csv" in err and "a.csv" in err
+    assert not (tmp_path / "out2").exists()
