@@ -50,7 +50,7 @@ _PRE_V = (0, 1, 0, 1)
 
 #: Flags that make a row not ``ok``.
 BAD_FLAGS = frozenset({"no_films", "no_vertex", "pre_t1", "lost", "out_of_frame", "blur",
-                       "low_contrast", "pins_moved", "unreadable", "uncertain"})
+                       "low_contrast", "pins_moved", "unreadable", "uncertain", "blank_frame"})
 #: ``uncertain``: the vertex fits' own 1-sigma error of l1 above this (px). On the benchmark
 #: videos it stays below 0.25 px in every frame; a frame far above it has vertices the fits do
 #: not pin down (e.g. a piece of the wrong film in a window) and is not used

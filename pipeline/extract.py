@@ -258,7 +258,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
             it = tqdm(it, total=stop - start, desc=Path(src).name, unit="frame", leave=False,
                       mininterval=0.25)
         rows_det, idxs, pins_flags, pins_seen = _detect_all(it, cal, app, pins0 if moving
-                                                            else None, fixed_side)
+                                                            else None, fixed_side, ref_img)
         rest = _rest_place(rows_det, idxs, pins_flags, pins_seen, cal)
         if rest is not None and frames.stopped_at is None:
             # most post-T1 frames show the sliding pins at rest away from their calibrated
@@ -290,7 +290,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                     it = tqdm(it, total=stop - start, desc=Path(src).name + " (again)",
                               unit="frame", leave=False, mininterval=0.25)
                 rows_det, idxs, pins_flags, _ = _detect_all(it, cal, app, pins0 if moving
-                                                            else None, fixed_side)
+                                                            else None, fixed_side, img)
         stopped_at = frames.stopped_at
         stop_reason = frames.stop_reason
     finally:
@@ -369,11 +369,12 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                             stopped_at=stopped_at, message=msg)
 
 
-def _detect_all(it, cal, app, pins0, fixed_side: str):
+def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
     """Detect every frame of ``it`` (``(index, frame)`` pairs), tracking the sliding pins from
     ``pins0`` (None: at the calibrated place throughout) until they settle at the calibrated
-    place. Returns the detections, frame indices, ``pins_moved`` flags and the pins used per
-    frame (None where the calibration's)."""
+    place. Returns the detections, frame indices, per-frame pin flags ("" , "pins_moved" or
+    "blank_frame": see :func:`_blank`, against ``ref_img``) and the pins used per frame (None
+    where the calibration's)."""
     from .calibrate import calibrate_frame, pins_settled, track_pins
     from .detect import detect_frame
 
@@ -382,25 +383,33 @@ def _detect_all(it, cal, app, pins0, fixed_side: str):
     P = pins0
     P_prev = None
     checked = -RECHECK_FRAMES if cal is not None and cal.has_pins else None
+    ref_std: list = []  # (measured on first use: the pins are rarely not where expected)
     for n, (i, img) in enumerate(it):
-        flag_pins = False
+        flag_pins = ""
         if P is None and checked is not None and n - checked >= RECHECK_FRAMES:
             # settled pins looked at again now and then: a rod moved after it settled (the next
             # run started, a knock) is tracked and flagged from here
             checked = n
             if not pins_settled(img, cal.pins_px, cal.pin_radius_px, which=(2, 3)):
-                P = cal.pins_px.copy()
+                if _blank(img, ref_img, ref_std):
+                    flag_pins = "blank_frame"
+                else:
+                    P = cal.pins_px.copy()
         if P is not None:
             # settled at the calibrated place? (sliding pins re-centred from there; asked in
             # every frame: a track that drifted off the pins is caught here)
             if pins_settled(img, cal.pins_px, cal.pin_radius_px, which=(2, 3)):
                 P = P_prev = None
+            elif _blank(img, ref_img, ref_std):
+                # nothing to see (a dropped, black or white frame): the pins are not followed
+                # through it, and the frame says why it has no films
+                flag_pins = "blank_frame"
             else:
                 guess = P if P_prev is None else P + (P - P_prev)
                 # only the sliding pair moves; the fixed pins stay where they were found
                 P_prev, P = P, track_pins(img, guess, cal.pin_radius_px, n_iter=1,
                                           which=(2, 3))
-                flag_pins = True
+                flag_pins = "pins_moved"
                 if np.max(np.linalg.norm(P - guess, axis=1)) > cal.pin_radius_px:
                     # lost (fast rod, small pins): find them again
                     try:
@@ -410,6 +419,8 @@ def _detect_all(it, cal, app, pins0, fixed_side: str):
                         P = cal.pins_px.copy()
                     P_prev = None
         det = detect_frame(img, cal, app, prior, before, pins_px=P)
+        if not flag_pins and not det.found and _blank(img, ref_img, ref_std):
+            flag_pins = "blank_frame"
         rows_det.append(det)
         idxs.append(i)
         pins_flags.append(flag_pins)
@@ -431,7 +442,7 @@ def _rest_place(dets, idxs, pins_flags, pins_seen, cal, *, tol_px: float = 0.5,
     post = [r for r, d in enumerate(dets) if d.phase == "post"]
     if len(post) < 5:
         return None
-    flagged = [r for r in post if pins_flags[r] and pins_seen[r] is not None]
+    flagged = [r for r in post if pins_flags[r] == "pins_moved" and pins_seen[r] is not None]
     if len(flagged) < min_fraction * len(post):
         return None
     S = np.stack([pins_seen[r][2:].ravel() for r in flagged])
@@ -449,6 +460,23 @@ def _rest_place(dets, idxs, pins_flags, pins_seen, cal, *, tol_px: float = 0.5,
 
 #: frames between two checks that settled sliding pins are still at their calibrated place
 RECHECK_FRAMES = 10
+
+#: a frame whose grey-level standard deviation is below this fraction of the calibration
+#: frame's is "blank" (black, white or dropped: a uniform frame keeps only the sensor noise)
+BLANK_STD_FRACTION = 0.1
+
+
+def _blank(img, ref_img, cache: list) -> bool:
+    """Whether ``img`` is nearly uniform next to ``ref_img`` (:data:`BLANK_STD_FRACTION`);
+    ``cache`` keeps the reference's standard deviation once measured."""
+    import cv2
+
+    if ref_img is None:
+        return False
+    # every 8th row (a view OpenCV takes as it is): ~20 us instead of ~0.2 ms for 640x480
+    if not cache:
+        cache.append(float(cv2.meanStdDev(ref_img[::8])[1][0, 0]))
+    return float(cv2.meanStdDev(img[::8])[1][0, 0]) < BLANK_STD_FRACTION * cache[0]
 
 #: below this film contrast-to-noise ratio (ridge peak above background / ridge noise) a
 #: video gets a warning: l1 errors exceed the 0.3 px target (session-6 audit: 0.33 px at 6.5,
@@ -555,7 +583,7 @@ def _build_table(idxs, dets, pins_flags, cal, fps, t1):
     for r, (i, d, pf, ph) in enumerate(zip(idxs, dets, pins_flags, phase, strict=True)):
         fl = list(d.flags)
         if pf:
-            fl.append("pins_moved")
+            fl.append(pf)
         before_t1 = i < t1f
         if before_t1 and "pre_t1" not in fl:
             fl.append("pre_t1")

@@ -594,3 +594,25 @@ def test_tracked_pass_lengths_are_python_s_bit_for_bit():
     v = rng.normal(size=(5000, 4))
     for r in v:
         assert tr._dot2(*r.tolist()) == float(r[:2] @ r[2:])
+
+
+@pytest.mark.parametrize("level", [0, 255])
+def test_a_blank_frame_is_flagged_as_such_and_changes_nothing_else(moving_rod_frames, level):
+    """A dropped frame written black or white, once while the rod is pushed and once after the
+    T1: flagged ``blank_frame`` (it was flagged ``pins_moved``, true but not the cause), the
+    sliding pins are followed across it, and every other row is as without it."""
+    truth, fr = moving_rod_frames
+    ref = extract(fr, fps=FPS).table
+    fr = fr.copy()
+    blank = [4, 25]
+    fr[blank] = level
+    tab = extract(fr, fps=FPS).table
+    for k in blank:
+        fl = tab.loc[k, "flags"].split(";")
+        assert "blank_frame" in fl and "pins_moved" not in fl and not tab.loc[k, "ok"]
+    others = ~tab["frame"].isin(blank)
+    assert tab.loc[others, "flags"].str.contains("blank_frame").sum() == 0
+    assert (tab.loc[others, "ok"] == ref.loc[others, "ok"]).all()
+    # (the frame after the post-T1 blank one is traced afresh: same l1 to a few hundredths)
+    np.testing.assert_allclose(tab.loc[others, "l1_px"], ref.loc[others, "l1_px"], atol=0.05)
+    assert ref["flags"].str.contains("blank_frame").sum() == 0
