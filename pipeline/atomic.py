@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import shutil
+import socket
 import tempfile
+import time
 from pathlib import Path
+
+log = logging.getLogger("foamt1")
 
 
 def _umask() -> int:
@@ -60,6 +65,58 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> None:
 
 #: written into every folder :func:`atomic_dir` creates: a folder holding it may be replaced
 MARKER = ".foamt1-output"
+#: in a folder being written: "host pid" of the process writing it (removed before it is
+#: renamed into place), so that one left by a killed run can be told from a live one
+OWNER = ".foamt1-owner"
+#: a left-over temporary folder of another host is mentioned once it is this old (s)
+STALE_WARN_S = 24 * 3600.0
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # (exists, owned by someone else)
+        return True
+    return True
+
+
+def sweep_stale(path: str | os.PathLike) -> list[Path]:
+    """Remove the temporary folders of :func:`atomic_dir` for ``path`` that a killed run left
+    (``.NAME.tmp-*`` / ``.NAME.old-*`` beside it whose writer, on this host, is no longer
+    running); returns them. Folders of a live process, of another host (a shared file system)
+    or without an owner record are kept; those older than :data:`STALE_WARN_S` are named in a
+    warning."""
+    path = Path(path)
+    removed = []
+    host = socket.gethostname()
+    try:
+        cands = [p for p in path.parent.glob(f".{path.name}.*-*")
+                 if p.is_dir() and p.name[len(path.name) + 2:].startswith(("tmp-", "old-"))]
+    except OSError:
+        return removed
+    for p in cands:
+        try:
+            h, pid = (p / OWNER).read_text(encoding="utf-8").split()
+            mine = h == host and not _alive(int(pid))
+        except (OSError, ValueError):
+            mine = False
+        if mine:
+            shutil.rmtree(p, ignore_errors=True)
+            if not p.exists():
+                removed.append(p)
+                log.info("removed %s, left by an interrupted foamt1 run (pid %s)", p, pid)
+            continue
+        with contextlib.suppress(OSError):
+            if time.time() - p.stat().st_mtime > STALE_WARN_S:
+                log.warning("%s looks left by an interrupted foamt1 run (more than a day old); "
+                            "remove it if no foamt1 run is writing there", p)
+    return removed
+
+
+def _own(folder: Path) -> None:
+    (folder / OWNER).write_text(f"{socket.gethostname()} {os.getpid()}\n", encoding="utf-8")
 
 
 def check_replaceable(path: str | os.PathLike) -> None:
@@ -82,7 +139,9 @@ def check_replaceable(path: str | os.PathLike) -> None:
         raise InputError("the output folder is the current folder or holds it; foamt1 "
                          "replaces its output folder as a whole", where=str(path),
                          fix="give a new folder with -o, e.g. -o report")
-    entries = sorted(p.name for p in path.iterdir())
+    # (an owner record alone: a folder atomic_dir is writing, e.g. a report written into the
+    # temporary folder of a batch)
+    entries = sorted(p.name for p in path.iterdir() if p.name != OWNER)
     if not entries or MARKER in entries:
         return
     shown = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
@@ -105,12 +164,15 @@ def atomic_dir(path: str | os.PathLike):
     path = Path(path)
     check_replaceable(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    sweep_stale(path)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
     try:
+        _own(tmp)
         yield tmp
         (tmp / MARKER).write_text("written by foamt1: foamt1 replaces this folder as a whole "
                                   "when it writes here again\n", encoding="utf-8")
         check_replaceable(path)  # (the folder may have changed while the work ran)
+        (tmp / OWNER).unlink(missing_ok=True)  # (gone if a report replaced tmp itself)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -122,6 +184,7 @@ def atomic_dir(path: str | os.PathLike):
     try:
         if path.exists():
             old = Path(tempfile.mkdtemp(prefix=f".{path.name}.old-", dir=path.parent))
+            _own(old)
             os.replace(path, old / "d")
         os.replace(tmp, path)
     except BaseException:

@@ -227,9 +227,10 @@ def test_nothing_fitted_keeps_the_previous_report_and_t_offset_is_noted(tmp_path
     a, b = _csv(tmp_path / "a.csv"), _csv(tmp_path / "b.csv", seed=2)
     assert main(["run", str(a), str(b), *args]) == 0
     before = (out / "summary.csv").read_text()
-    bad = tmp_path / "bad.csv"
+    bad, bad2 = tmp_path / "bad.csv", tmp_path / "bad2.csv"
     bad.write_text("time,length\n0,1\n")
-    assert main(["run", str(bad), str(bad), *args]) == 1
+    bad2.write_text("time,length\n0,2\n")
+    assert main(["run", str(bad), str(bad2), *args]) == 1
     assert "previous report" in capsys.readouterr().err
     assert (out / "summary.csv").read_text() == before
     late = tmp_path / "late.csv"
