@@ -80,6 +80,9 @@ class Appearance:
         Gaussian pre-smoothing (px) applied before the hat transform (0 = none).
     base : float
         Background level of the ridge image (grey levels; its median).
+    core_px : float
+        Junction core (px) used instead of the default :attr:`a_min` when larger: films whose
+        visible body is wider than the ridge measured (:func:`_visible_core`); 0 = none.
     """
 
     dark_films: bool
@@ -90,6 +93,7 @@ class Appearance:
     amplitude: float
     pre_sigma: float = 0.0
     base: float = 0.0
+    core_px: float = 0.0
 
     @property
     def a_min(self) -> float:
@@ -99,7 +103,7 @@ class Appearance:
         # borders are trimmed from the data (_trim_swollen). The curves are extrapolated
         # across this core to the vertex: a larger core biased l1 on films curved near
         # their vertices (-0.12 px over the first 10 post-T1 frames with 1.2 w + 4).
-        return max(0.5 * self.width_px + 2.5, 3.0)
+        return max(0.5 * self.width_px + 2.5, 3.0, self.core_px)
 
 
 @dataclass(frozen=True)
@@ -365,7 +369,8 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     r = r.astype(np.float32, copy=False)
     thr = med + 4.0 * noise
     # width and amplitude from traces of the films off the pins (or the strongest ridges)
-    width, amp = _measure_width(r, calibration, thr)
+    traces: list = []
+    width, amp = _measure_width(r, calibration, thr, traces)
     if not math.isfinite(width):
         width, amp = 2.0, float(np.percentile(r, 99.9))
     # smooth first only if the films are not well above the noise
@@ -374,7 +379,8 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
         r = _hat(img, dark, 15, pre_sigma)
         med, mad = _median_mad(r)
         noise = max(1.4826 * mad, floor)
-        width, amp = _measure_width(r, calibration, med + 4.0 * noise)
+        traces = []
+        width, amp = _measure_width(r, calibration, med + 4.0 * noise, traces)
         if not math.isfinite(width):
             width, amp = 2.0, float(np.percentile(r, 99.9))
     width = float(np.clip(width, 0.8, 40.0))
@@ -382,8 +388,55 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     med2, mad2 = _median_mad(_hat(img, dark, kernel, pre_sigma, native=True))
     noise2 = max(1.4826 * mad2, floor)
     thr2 = med2 + max(4.0 * noise2, 0.15 * (amp - med2))
+    core = 0.0 if pre_sigma else _visible_core(img, traces, width, kernel)
     return Appearance(dark_films=dark, width_px=width, kernel=kernel, threshold=thr2,
-                      noise=noise2, amplitude=amp, pre_sigma=pre_sigma, base=med2)
+                      noise=noise2, amplitude=amp, pre_sigma=pre_sigma, base=med2,
+                      core_px=core)
+
+
+#: a film whose visible body is wider than its measured ridge by more than this (px) gets a
+#: junction core of its own (:func:`_visible_core`)
+VISIBLE_EXCESS_PX = 1.5
+
+
+def _visible_core(img, traces, width: float, kernel: int) -> float:
+    """Junction core (px) for films that look wider than the ridge measured, else 0.
+
+    The ridge is what the chosen hat picks up; a film can show more than that: a bright strip
+    edged by dark lines (a thick or slightly defocused film), or a dark band around a core
+    brighter than the background. Only the strip or the core is then the measured film, and
+    its neighbours' edges bias it within about their visible width of a vertex (an
+    independent renderer's 5 px double-edged films: each vertex 0.7 px outward, l1 +1.5 px,
+    every row ok; the rows across the laterals shifted by up to 1 px within 6 px of the
+    vertex). The visible width is the full width at half maximum of the median
+    |grey - local background| across the traced films (background: the profile's ends, a
+    kernel away); where it exceeds the ridge's width by :data:`VISIBLE_EXCESS_PX`, the
+    fits keep ``visible + 4.5`` px from the vertex (measured: core 10.5 px gives RMS 0.15 px
+    on that look, 6.5 px 1.1 px). Plain dark or bright films (visible width = ridge width)
+    keep the default core.
+    """
+    half = float(kernel)
+    if not traces:
+        return 0.0
+    f = np.asarray(img, dtype=np.float32) if img.dtype not in (np.uint8, np.uint16) else img
+    rows = []
+    offs = None
+    for pts, dirs in traces:
+        offs, prof = _profile_stats(f, pts, dirs, half)
+        rows.append(prof)
+    P = np.concatenate(rows)
+    far = np.abs(offs) >= half - 3.0
+    dev = np.abs(P - np.median(P[:, far], axis=1)[:, None])
+    prof = np.median(dev, axis=0)
+    near = np.abs(offs) <= 0.5 * width + 4.0
+    pk = float(prof[near].max())
+    if not pk > 0:
+        return 0.0
+    hit = np.flatnonzero(near & (prof >= 0.5 * pk))
+    visible = float(offs[hit[-1]] - offs[hit[0]])
+    if visible <= width + VISIBLE_EXCESS_PX:
+        return 0.0
+    return visible + 4.5
 
 
 def _median_mad(r: np.ndarray) -> tuple[float, float]:
@@ -461,7 +514,7 @@ def _polarity_score(r, cal, med, noise):
     return (float(np.percentile(r, 99.5)) - med) / noise
 
 
-def _measure_width(r, cal, thr):
+def _measure_width(r, cal, thr, traces_out: list | None = None):
     """Film width and peak from profiles across the films traced from the pins.
 
     The width is box-equivalent: area / peak of the transverse profile above half the
@@ -486,6 +539,8 @@ def _measure_width(r, cal, thr):
         dirs = np.diff(tr, axis=0)
         dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
         traces.append((tr[1:], dirs))
+    if traces_out is not None:
+        traces_out.extend(traces)
     if not traces:
         return math.nan, math.nan
     half = 6.0

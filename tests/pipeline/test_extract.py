@@ -616,3 +616,39 @@ def test_a_blank_frame_is_flagged_as_such_and_changes_nothing_else(moving_rod_fr
     # (the frame after the post-T1 blank one is traced afresh: same l1 to a few hundredths)
     np.testing.assert_allclose(tab.loc[others, "l1_px"], ref.loc[others, "l1_px"], atol=0.05)
     assert ref["flags"].str.contains("blank_frame").sum() == 0
+
+
+def test_double_edged_films_keep_the_vertex_fits_out_of_the_junction():
+    """SYNTHETIC films seen as a bright strip between two dark edges (a thick or slightly
+    defocused film; found by an independent renderer: l1 1.5 px too long in every row, all ok,
+    no warning). Only the strip is the measured ridge; the visible film is wider, and within
+    about that width of a vertex the neighbours' edges pull the film centres. The appearance
+    now sees the wider visible body and keeps the fits out of it; plain films keep the
+    default core."""
+    from dataclasses import replace
+
+    base = replace(sy.LOOKS["backlit"], noise=0.0, vignette=0.0)
+    t = (np.arange(40) + 0.4) / FPS
+    kw = dict(fps=FPS, pre_t1_s=6 / FPS, width_px=480, seed=5)
+    shapes = sy.demo_shapes(tau_s=0.02)
+    truth, wide = sy.render_frames(shapes, t, look=replace(base, film_width_px=5.0,
+                                                           film_level=0.6), **kw)
+    _, strip = sy.render_frames(shapes, t, look=replace(base, film_width_px=3.0,
+                                                        film_level=0.85), **kw)
+    _, bg = sy.render_frames(shapes, t, look=replace(base, film_level=0.0), **kw)
+    # bg (1 - 0.6 C5 + 0.85 C3): dark 1 px edges, the strip 25 % brighter than the background
+    fr = np.clip(wide.astype(float) + bg - strip, 0, 255).astype(np.uint8)
+    res = extract(fr, fps=FPS)
+    m = res.table.merge(truth[["frame", "l1_px", "phase"]], on="frame", suffixes=("", "_true"))
+    post = m[m["phase"] == "post_t1"]
+    assert post["ok"].mean() > 0.9
+    e = (post["l1_px"] - post["l1_px_true"])[post["ok"]]
+    # (before: RMS 1.90 px, max 2.71 px, every row ok; now 0.12 / 0.35 px)
+    assert np.sqrt(np.mean(e ** 2)) < 0.3 and np.max(np.abs(e)) < 1.5
+    assert abs(res.t1.frame - int(truth.attrs["t1_frame"])) <= 1
+    app = res.appearance
+    assert not app.dark_films and app.a_min == app.core_px > 0.5 * app.width_px + 2.5
+    from pipeline.detect import estimate_appearance
+
+    plain = estimate_appearance(wide[-1], res.calibration)  # plain 5 px dark films
+    assert plain.dark_films and plain.core_px == 0.0
