@@ -220,11 +220,10 @@ def order_pins(pts_px, fixed_side: str = "left") -> np.ndarray:
             f"the two pin pairs are not side by side along the image's "
             f"{'x' if fixed_side in ('left', 'right') else 'y'} axis, so the fixed pair "
             f"cannot be on the {fixed_side} (the device is turned by about 90 degrees, or "
-            f"the pairs are closer to each other than the pins of a pair: d2 < d1, while "
-            f"foamt1 pairs the pins assuming d2 > d1, as after a T1 with the rod pushed "
-            f"past w = sqrt(3))", where="pins",
-            fix=f"if the device is turned, say where the fixed pair is: --fixed-side {other}; "
-            f"if d2 < d1, give --scale PX_PER_M (and --d2 to foamt1 run)")
+            f"the pairs are closer to each other than the pins of a pair: d2 < d1, which "
+            f"foamt1 does not support; it pairs the pins assuming d2 > d1, as after a T1 with "
+            f"the rod pushed past w = sqrt(3))", where="pins",
+            fix=f"if the device is turned, say where the fixed pair is: --fixed-side {other}")
     i_fixed = int(np.argmin([key[fixed_side](m) for m in mids]))
     fixed, sliding = pairs[i_fixed], pairs[1 - i_fixed]
     ex = mids[1 - i_fixed] - mids[i_fixed]
