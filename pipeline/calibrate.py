@@ -440,11 +440,13 @@ def _refine_pin(frame, centre, radius, rounds) -> tuple[np.ndarray, float, int]:
             break
         roi = np.asarray(img[y0:y1, x0:x1], dtype=np.float32)
         if _de.USE_COMPILED:
-            out = np.empty(3)
+            out = np.empty(4)
             if not _nb_pin_round(roi, c[0], c[1], r, disc, ring_th, dirs, float(x0),
                                  float(y0), out):
                 break
             c, r = out[:2].copy(), float(out[2])
+            if out[3] > SHADOW_MAD_PX:
+                c, r = _sharp_edge_circle(roi, c, r, float(out[3]), x0, y0)
             done += 1
             continue
         pin_s = _bilinear(roi, c[0] - x0 + r * disc[:, 0], c[1] - y0 + r * disc[:, 1])
@@ -493,8 +495,84 @@ def _refine_pin(frame, centre, radius, rounds) -> tuple[np.ndarray, float, int]:
                 break
             keep = new
         c, r = cc, rr
+        if mad > SHADOW_MAD_PX:
+            c, r = _sharp_edge_circle(roi, c, r, mad, x0, y0)
         done += 1
     return c, float(r), done
+
+
+#: edge points this far (robust sigma, px) off the fitted circle: the half-contrast edge is
+#: not the disc's (a cast shadow): the disc is fitted to its sharp edge instead
+#: (:func:`_sharp_edge_circle`). Plain, ringed, small, large and highlighted pins: 0.04-0.24.
+SHADOW_MAD_PX = 0.5
+
+
+def _circle_fit(pts: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """Algebraic circle fit with 3-robust-sigma rejection (as :func:`_refine_pin`):
+    ``(centre, radius, robust sigma of the kept residuals)``."""
+    keep = np.ones(len(pts), bool)
+    cc, rr, mad = pts.mean(axis=0), 0.0, math.inf
+    for _ in range(3):
+        q = pts[keep]
+        qm = q.mean(axis=0)
+        qc = q - qm
+        A = np.empty((len(q), 3))
+        A[:, :2] = 2.0 * qc
+        A[:, 2] = 1.0
+        sol = np.linalg.solve(A.T @ A, A.T @ (qc * qc).sum(axis=1))
+        cc = sol[:2] + qm
+        rr = math.sqrt(max(sol[2] + sol[:2] @ sol[:2], 0.0))
+        res = np.hypot(*(pts - cc).T) - rr
+        mad = 1.4826 * float(np.median(np.abs(res[keep]))) + 1e-3
+        new = np.abs(res) < 3 * mad
+        if new.sum() < 12 or np.array_equal(new, keep):
+            break
+        keep = new
+    return cc, rr, mad
+
+
+def _sharp_edge_circle(roi, c, r: float, mad: float, x0: int, y0: int):
+    """The disc fitted to the first steep grey-level step along each ray instead of the
+    half-contrast crossing, kept if it fits the edge points better than ``mad`` (px).
+
+    A pin casting a shadow (oblique light) is a dark disc with a soft dark smear on one side:
+    the half-contrast crossing runs out along the smear, and the fitted "disc" was the pin and
+    its shadow (an independent renderer: centres 2.7-6.5 px toward the shadow, radius +15 %,
+    w +0.1-0.3 %; the re-centring unstable enough to flag static pins as moved). The pin's own
+    edge is the first steep step along every ray from the inside (the shadow's outer edge
+    may be as steep, but lies beyond it).
+    """
+    from .detect import _bilinear
+
+    dirs = _pin_sampling()[0]
+    rad = np.arange(0.5 * r, 1.3 * r + 2.0, 0.25)
+    X = c[0] + dirs[:, 0:1] * rad[None, :] - x0
+    Y = c[1] + dirs[:, 1:2] * rad[None, :] - y0
+    inside = (X >= 0) & (X <= roi.shape[1] - 1) & (Y >= 0) & (Y <= roi.shape[0] - 1)
+    v = _bilinear(roi, np.clip(X, 0, roi.shape[1] - 1), np.clip(Y, 0, roi.shape[0] - 1))
+    g = np.abs(v[:, 4:] - v[:, :-4])  # steps over 1 px, centred between the two samples
+    g[~(inside[:, 4:] & inside[:, :-4])] = 0.0
+    pos = 0.5 * (rad[4:] + rad[:-4])
+    # the first step from the inside that is a local maximum and at least 0.4 of the ray's
+    # steepest (the shadow's own outer edge can be the steeper one)
+    peak = np.zeros_like(g, dtype=bool)
+    peak[:, 1:-1] = (g[:, 1:-1] >= g[:, :-2]) & (g[:, 1:-1] >= g[:, 2:])
+    peak &= g >= 0.4 * g.max(axis=1, keepdims=True)
+    i = np.argmax(peak, axis=1)
+    ok = peak.any(axis=1) & (i > 0) & (i < g.shape[1] - 1)
+    rows = np.flatnonzero(ok)
+    if len(rows) < 12:
+        return c, r
+    i = i[rows]
+    gm, g0, gp = g[rows, i - 1], g[rows, i], g[rows, i + 1]
+    den = gm - 2.0 * g0 + gp
+    d = np.where(den < -1e-12, 0.5 * (gm - gp) / np.where(den < -1e-12, den, -1.0), 0.0)
+    re = pos[i] + np.clip(d, -0.5, 0.5) * 0.25
+    cc, rr, m2 = _circle_fit(c + dirs[rows] * re[:, None])
+    # (a clean circle, or nothing: a smeared pin's steep steps are no circle either)
+    if not (m2 < min(0.5 * mad, SHADOW_MAD_PX) and 0.5 * r < rr < 1.5 * r):
+        return c, r
+    return cc, rr
 
 
 @_njit
@@ -584,6 +662,7 @@ def _nb_pin_round(roi, cx, cy, r, disc, ring_th, dirs, x0, y0, out):
     new = np.empty(npt, np.bool_)
     res = np.empty(npt)
     ccx = ccy = rr = 0.0
+    mad = 0.0
     for _ in range(3):
         nk = 0
         mx = my = 0.0
@@ -628,6 +707,8 @@ def _nb_pin_round(roi, cx, cy, r, disc, ring_th, dirs, x0, y0, out):
             break
         keep[:] = new
     out[0], out[1], out[2] = ccx, ccy, rr
+    if out.shape[0] > 3:
+        out[3] = mad
     return True
 
 

@@ -652,3 +652,33 @@ def test_double_edged_films_keep_the_vertex_fits_out_of_the_junction():
 
     plain = estimate_appearance(wide[-1], res.calibration)  # plain 5 px dark films
     assert plain.dark_films and plain.core_px == 0.0
+
+
+def test_pins_casting_a_shadow_are_measured_at_their_own_edge():
+    """SYNTHETIC pins lit obliquely: each casts a soft shadow to one side. The half-contrast
+    edge ran out along the shadow and the fitted disc was pin + shadow (centres 2.0 px toward
+    the shadow here, radius +11 %; an independent renderer measured 2.7-6.5 px and w +0.3 %).
+    Now the disc is fitted to its own sharp edge when the half-contrast edge is not a circle."""
+    import cv2
+
+    t = (np.arange(30) + 0.4) / FPS
+    truth, fr = sy.render_frames(sy.demo_shapes(tau_s=0.02), t, fps=FPS, pre_t1_s=6 / FPS,
+                                 width_px=480, seed=7, rod_travel=0.0)
+    P = np.array(truth.attrs["pins_px"])
+    r = truth.attrs["look"]["pin_radius_d1"] * truth.attrs["px_per_d1"]
+    yy, xx = np.mgrid[0:fr.shape[1], 0:fr.shape[2]]
+    pin = np.zeros(fr.shape[1:], bool)
+    shadow = np.zeros(fr.shape[1:], np.float32)
+    for x, y in P:
+        pin |= np.hypot(xx - x, yy - y) < r - 0.5
+        shadow = np.maximum(shadow, (np.hypot(xx - x - 0.4 * r, yy - y - 0.4 * r) < r)
+                            .astype(np.float32))
+    shadow = cv2.GaussianBlur(shadow, (0, 0), 0.15 * r)
+    fr = np.clip(np.rint(fr * np.where(pin, 1.0, 1.0 - 0.55 * shadow)[None]), 0, 255)
+    res = extract(fr.astype(np.uint8), fps=FPS)
+    cal = res.calibration
+    err = [float(np.min(np.hypot(*(P - p).T))) for p in cal.pins_px]
+    assert max(err) < 0.3  # (before: 2.04 px)
+    assert cal.pin_radius_px == pytest.approx(r, rel=0.03)  # (before: +11 %)
+    post = res.table["frame"] >= truth.attrs["t1_frame"]
+    assert res.table.loc[post, "ok"].all()
