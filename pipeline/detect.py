@@ -50,7 +50,8 @@ _PRE_V = (0, 1, 0, 1)
 
 #: Flags that make a row not ``ok``.
 BAD_FLAGS = frozenset({"no_films", "no_vertex", "pre_t1", "lost", "out_of_frame", "blur",
-                       "low_contrast", "pins_moved", "unreadable", "uncertain", "blank_frame"})
+                       "low_contrast", "pins_moved", "unreadable", "uncertain", "blank_frame",
+                       "unresolved"})
 #: ``uncertain``: the vertex fits' own 1-sigma error of l1 above this (px). On the benchmark
 #: videos it stays below 0.25 px in every frame; a frame far above it has vertices the fits do
 #: not pin down (e.g. a piece of the wrong film in a window) and is not used
@@ -1903,7 +1904,15 @@ def detect_frame(frame: np.ndarray, calibration, appearance: Appearance,
     frame = np.asarray(frame)
     if frame.ndim != 2:
         raise ValueError(f"frame must be 2-D grey, got shape {frame.shape}")
-    app = appearance
+    app = _core_for(appearance, prior)
+    det = _detect(frame, calibration, app, prior, before, pins_px)
+    if app is not appearance and det.phase == "post":
+        # (measured with the default core: the look's bias is in these vertices)
+        det = _with_flags(det, ["unresolved"])
+    return det
+
+
+def _detect(frame, calibration, app, prior, before, pins_px) -> Detection:
     ex = _device_ex(calibration)  # the image->device map does not depend on pins_px
     if pins_px is not None and calibration is not None:
         from dataclasses import replace
@@ -1939,6 +1948,33 @@ def detect_frame(frame: np.ndarray, calibration, appearance: Appearance,
     if det2.phase == "none" and det.phase != "none":
         return det
     return _with_flags(det2, ["traced"])
+
+
+def _core_for(app: Appearance, prior: Detection | None) -> Appearance:
+    """``app`` with its own junction core (:attr:`Appearance.core_px`) only where the films
+    are long enough for it: while the previous frame's film between the vertices (new film
+    after the T1, old film before) is shorter than the core, the default core.
+
+    A core wider than the film leaves the vertices to extrapolation alone, and near the T1
+    that misread the topology: an independent renderer's double-edged films read three pre-T1
+    frames as post-T1 and put the T1 2.5 frames early. Such short new films are flagged
+    ``unresolved`` in the table (their vertices carry the look's bias).
+    """
+    if not app.core_px:
+        return app
+    length = math.nan
+    if prior is not None and prior.found:
+        length = prior.l1_px if prior.phase == "post" else prior.l_old_px
+    if length >= app.core_px:
+        return app
+    return _without_core(app)
+
+
+@functools.lru_cache(maxsize=8)
+def _without_core(app: Appearance) -> Appearance:
+    from dataclasses import replace
+
+    return replace(app, core_px=0.0)
 
 
 def _with_flags(det: Detection, extra) -> Detection:

@@ -643,11 +643,15 @@ def test_double_edged_films_keep_the_vertex_fits_out_of_the_junction():
     post = m[m["phase"] == "post_t1"]
     assert post["ok"].mean() > 0.9
     e = (post["l1_px"] - post["l1_px_true"])[post["ok"]]
-    # (before: RMS 1.90 px, max 2.71 px, every row ok; now 0.12 / 0.35 px)
+    # (before: RMS 1.90 px, max 2.71 px, every row ok; now 0.12 / 0.33 px)
     assert np.sqrt(np.mean(e ** 2)) < 0.3 and np.max(np.abs(e)) < 1.5
     assert abs(res.t1.frame - int(truth.attrs["t1_frame"])) <= 1
     app = res.appearance
     assert not app.dark_films and app.a_min == app.core_px > 0.5 * app.width_px + 2.5
+    # the first post-T1 row(s), measured with the default core (the previous frame's film
+    # shorter than the look's core), are flagged and not used
+    unres = post["flags"].str.contains("unresolved").to_numpy()
+    assert 1 <= unres.sum() <= 3 and unres[:unres.sum()].all()
     from pipeline.detect import estimate_appearance
 
     plain = estimate_appearance(wide[-1], res.calibration)  # plain 5 px dark films
