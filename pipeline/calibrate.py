@@ -444,8 +444,9 @@ def _refine_pin(frame, centre, radius, rounds) -> tuple[np.ndarray, float, int]:
             if not _nb_pin_round(roi, c[0], c[1], r, disc, ring_th, dirs, float(x0),
                                  float(y0), out):
                 break
+            c_in, r_in = c, r
             c, r = out[:2].copy(), float(out[2])
-            if out[3] > SHADOW_MAD_PX:
+            if out[3] > SHADOW_MAD_PX and math.dist(c, c_in) < SHADOW_REACH * r_in:
                 c, r = _sharp_edge_circle(roi, c, r, float(out[3]), x0, y0)
             done += 1
             continue
@@ -494,8 +495,9 @@ def _refine_pin(frame, centre, radius, rounds) -> tuple[np.ndarray, float, int]:
             if new.sum() < 12 or np.array_equal(new, keep):
                 break
             keep = new
+        c_in, r_in = c, r
         c, r = cc, rr
-        if mad > SHADOW_MAD_PX:
+        if mad > SHADOW_MAD_PX and math.dist(c, c_in) < SHADOW_REACH * r_in:
             c, r = _sharp_edge_circle(roi, c, r, mad, x0, y0)
         done += 1
     return c, float(r), done
@@ -505,6 +507,10 @@ def _refine_pin(frame, centre, radius, rounds) -> tuple[np.ndarray, float, int]:
 #: not the disc's (a cast shadow): the disc is fitted to its sharp edge instead
 #: (:func:`_sharp_edge_circle`). Plain, ringed, small, large and highlighted pins: 0.04-0.24.
 SHADOW_MAD_PX = 0.5
+#: ... tried only where the fit stayed within this many radii of where the round started (a
+#: shadow pulls it by up to ~0.25 radius; a disc refined from a place it has moved away from
+#: gives scattered edges too, and is left as it is: ~0.6 ms a try)
+SHADOW_REACH = 0.35
 
 
 def _circle_fit(pts: np.ndarray) -> tuple[np.ndarray, float, float]:
