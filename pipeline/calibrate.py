@@ -475,26 +475,7 @@ def _refine_pin(frame, centre, radius, rounds) -> tuple[np.ndarray, float, int]:
         v0, v1 = v[rows, i - 1], v[rows, i]
         frac = (v0 - 0.5) / np.where(v0 - v1 > 1e-9, v0 - v1, 1.0)
         re = rad[i - 1] + frac * (rad[i] - rad[i - 1])
-        pts = c + dirs[rows] * re[:, None]
-        keep = np.ones(len(pts), bool)
-        for _ in range(3):
-            # algebraic circle fit |p - cc|^2 = rr^2, least squares in coordinates centred on
-            # the points' mean (well-conditioned 3x3 normal equations)
-            q = pts[keep]
-            qm = q.mean(axis=0)
-            qc = q - qm
-            A = np.empty((len(q), 3))
-            A[:, :2] = 2.0 * qc
-            A[:, 2] = 1.0
-            sol = np.linalg.solve(A.T @ A, A.T @ (qc * qc).sum(axis=1))
-            cc = sol[:2] + qm
-            rr = math.sqrt(max(sol[2] + sol[:2] @ sol[:2], 0.0))
-            res = np.hypot(*(pts - cc).T) - rr
-            mad = 1.4826 * float(np.median(np.abs(res[keep]))) + 1e-3
-            new = np.abs(res) < 3 * mad
-            if new.sum() < 12 or np.array_equal(new, keep):
-                break
-            keep = new
+        cc, rr, mad = _circle_fit(c + dirs[rows] * re[:, None])
         c_in, r_in = c, r
         c, r = cc, rr
         if mad > SHADOW_MAD_PX and math.dist(c, c_in) < SHADOW_REACH * r_in:
@@ -514,11 +495,13 @@ SHADOW_REACH = 0.35
 
 
 def _circle_fit(pts: np.ndarray) -> tuple[np.ndarray, float, float]:
-    """Algebraic circle fit with 3-robust-sigma rejection (as :func:`_refine_pin`):
+    """Algebraic circle fit with 3-robust-sigma rejection (the rays along an attached film):
     ``(centre, radius, robust sigma of the kept residuals)``."""
     keep = np.ones(len(pts), bool)
     cc, rr, mad = pts.mean(axis=0), 0.0, math.inf
     for _ in range(3):
+        # |p - cc|^2 = rr^2 by least squares in coordinates centred on the points' mean
+        # (well-conditioned 3x3 normal equations)
         q = pts[keep]
         qm = q.mean(axis=0)
         qc = q - qm
