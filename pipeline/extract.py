@@ -478,6 +478,7 @@ def _blank(img, ref_img, cache: list) -> bool:
         cache.append(float(cv2.meanStdDev(ref_img[::8])[1][0, 0]))
     return float(cv2.meanStdDev(img[::8])[1][0, 0]) < BLANK_STD_FRACTION * cache[0]
 
+
 #: below this film contrast-to-noise ratio (ridge peak above background / ridge noise) a
 #: video gets a warning: l1 errors exceed the 0.3 px target (session-6 audit: 0.33 px at 6.5,
 #: 0.43 px at 5.1; 0.20 px at 10.2, the benchmark's noisy look)
