@@ -389,6 +389,7 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     med2, mad2 = _median_mad(_hat(img, dark, kernel, pre_sigma, native=True))
     noise2 = max(1.4826 * mad2, floor)
     thr2 = med2 + max(4.0 * noise2, 0.15 * (amp - med2))
+    # (footage noisy enough to be smoothed first: its raw profiles do not give a visible width)
     core = 0.0 if pre_sigma else _visible_core(img, traces, width, kernel)
     return Appearance(dark_films=dark, width_px=width, kernel=kernel, threshold=thr2,
                       noise=noise2, amplitude=amp, pre_sigma=pre_sigma, base=med2,
