@@ -444,10 +444,7 @@ def _refine_pin(frame, centre, radius, rounds) -> tuple[np.ndarray, float, int]:
             if not _nb_pin_round(roi, c[0], c[1], r, disc, ring_th, dirs, float(x0),
                                  float(y0), out):
                 break
-            c_in, r_in = c, r
-            c, r = out[:2].copy(), float(out[2])
-            if out[3] > SHADOW_MAD_PX and math.dist(c, c_in) < SHADOW_REACH * r_in:
-                c, r = _sharp_edge_circle(roi, c, r, float(out[3]), x0, y0)
+            c, r = _unshadowed(roi, c, r, out[:2].copy(), float(out[2]), float(out[3]), x0, y0)
             done += 1
             continue
         pin_s = _bilinear(roi, c[0] - x0 + r * disc[:, 0], c[1] - y0 + r * disc[:, 1])
@@ -476,10 +473,7 @@ def _refine_pin(frame, centre, radius, rounds) -> tuple[np.ndarray, float, int]:
         frac = (v0 - 0.5) / np.where(v0 - v1 > 1e-9, v0 - v1, 1.0)
         re = rad[i - 1] + frac * (rad[i] - rad[i - 1])
         cc, rr, mad = _circle_fit(c + dirs[rows] * re[:, None])
-        c_in, r_in = c, r
-        c, r = cc, rr
-        if mad > SHADOW_MAD_PX and math.dist(c, c_in) < SHADOW_REACH * r_in:
-            c, r = _sharp_edge_circle(roi, c, r, mad, x0, y0)
+        c, r = _unshadowed(roi, c, r, cc, rr, mad, x0, y0)
         done += 1
     return c, float(r), done
 
@@ -518,6 +512,14 @@ def _circle_fit(pts: np.ndarray) -> tuple[np.ndarray, float, float]:
             break
         keep = new
     return cc, rr, mad
+
+
+def _unshadowed(roi, c_in, r_in: float, c, r: float, mad: float, x0: int, y0: int):
+    """The round's fit ``(c, r)`` (from ``(c_in, r_in)``), or the sharp-edge fit where the
+    half-contrast edge was no circle (:data:`SHADOW_MAD_PX`, :data:`SHADOW_REACH`)."""
+    if mad > SHADOW_MAD_PX and math.dist(c, c_in) < SHADOW_REACH * r_in:
+        return _sharp_edge_circle(roi, c, r, mad, x0, y0)
+    return c, r
 
 
 def _sharp_edge_circle(roi, c, r: float, mad: float, x0: int, y0: int):
@@ -595,8 +597,8 @@ def _nb_solve3(M, b):
 @_njit
 def _nb_pin_round(roi, cx, cy, r, disc, ring_th, dirs, x0, y0, out):
     """One round of :func:`refine_pin`, compiled (same steps as the numpy reference; the
-    circle fit's sums in another order). Writes ``(cx, cy, r)`` to ``out``; False where the
-    reference stops."""
+    circle fit's sums in another order). Writes ``(cx, cy, r, robust sigma of the edge
+    points)`` to ``out``; False where the reference stops."""
     hh, ww = roi.shape
     nd = disc.shape[0]
     pin_s = np.empty(nd)
@@ -696,8 +698,7 @@ def _nb_pin_round(roi, cx, cy, r, disc, ring_th, dirs, x0, y0, out):
             break
         keep[:] = new
     out[0], out[1], out[2] = ccx, ccy, rr
-    if out.shape[0] > 3:
-        out[3] = mad
+    out[3] = mad
     return True
 
 
