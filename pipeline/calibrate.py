@@ -484,7 +484,7 @@ def _refine_pin(frame, centre, radius, rounds) -> tuple[np.ndarray, float, int]:
 SHADOW_MAD_PX = 0.5
 #: ... tried only where the fit stayed within this many radii of where the round started (a
 #: shadow pulls it by up to ~0.25 radius; a disc refined from a place it has moved away from
-#: gives scattered edges too, and is left as it is: ~0.6 ms a try)
+#: gives scattered edges too, and is left as it is: ~0.05 ms a try compiled, ~0.7 numpy)
 SHADOW_REACH = 0.35
 
 
@@ -518,6 +518,14 @@ def _unshadowed(roi, c_in, r_in: float, c, r: float, mad: float, x0: int, y0: in
     """The round's fit ``(c, r)`` (from ``(c_in, r_in)``), or the sharp-edge fit where the
     half-contrast edge was no circle (:data:`SHADOW_MAD_PX`, :data:`SHADOW_REACH`)."""
     if mad > SHADOW_MAD_PX and math.dist(c, c_in) < SHADOW_REACH * r_in:
+        from . import detect as _de
+
+        if _de.USE_COMPILED:  # (the numpy reference: ~0.7 ms a try)
+            out = np.empty(3)
+            if _nb_sharp_edge(roi, float(c[0]), float(c[1]), float(r), float(mad),
+                              _pin_sampling()[0], float(x0), float(y0), SHADOW_MAD_PX, out):
+                return out[:2].copy(), float(out[2])
+            return c, r
         return _sharp_edge_circle(roi, c, r, mad, x0, y0)
     return c, r
 
@@ -567,6 +575,57 @@ def _sharp_edge_circle(roi, c, r: float, mad: float, x0: int, y0: int):
 
 
 @_njit
+def _nb_sharp_edge(roi, cx, cy, r, mad, dirs, x0, y0, mad_max, out):
+    """:func:`_sharp_edge_circle`, compiled (same steps; the circle fit's sums in another
+    order). Writes the fitted ``(cx, cy, r)`` to ``out``; False where the reference keeps
+    the circle it was given."""
+    hh, ww = roi.shape
+    rad = np.arange(0.5 * r, 1.3 * r + 2.0, 0.25)
+    nr = rad.shape[0]
+    ng = nr - 4
+    nray = dirs.shape[0]
+    if ng < 3:
+        return False
+    v = np.empty(nr)
+    ins = np.empty(nr, np.bool_)
+    g = np.empty(ng)
+    px = np.empty(nray)
+    py = np.empty(nray)
+    npt = 0
+    for k in range(nray):
+        for i in range(nr):
+            X = cx + dirs[k, 0] * rad[i] - x0
+            Y = cy + dirs[k, 1] * rad[i] - y0
+            ins[i] = X >= 0 and X <= ww - 1 and Y >= 0 and Y <= hh - 1
+            v[i] = _nb_bilinear(roi, min(max(X, 0.0), ww - 1.0), min(max(Y, 0.0), hh - 1.0))
+        gmax = -np.inf
+        for i in range(ng):
+            g[i] = abs(v[i + 4] - v[i]) if (ins[i + 4] and ins[i]) else 0.0
+            gmax = max(gmax, g[i])
+        first = -1
+        for i in range(1, ng - 1):
+            if g[i] >= g[i - 1] and g[i] >= g[i + 1] and g[i] >= 0.4 * gmax:
+                first = i
+                break
+        if first < 0:
+            continue
+        gm, g0, gp = g[first - 1], g[first], g[first + 1]
+        den = gm - 2.0 * g0 + gp
+        d = 0.5 * (gm - gp) / den if den < -1e-12 else 0.0
+        re = 0.5 * (rad[first + 4] + rad[first]) + min(max(d, -0.5), 0.5) * 0.25
+        px[npt] = cx + dirs[k, 0] * re
+        py[npt] = cy + dirs[k, 1] * re
+        npt += 1
+    if npt < 12:
+        return False
+    ccx, ccy, rr, m2 = _nb_circle_fit(px, py, npt)
+    if not (m2 < min(0.5 * mad, mad_max) and 0.5 * r < rr < 1.5 * r):
+        return False
+    out[0], out[1], out[2] = ccx, ccy, rr
+    return True
+
+
+@_njit
 def _nb_solve3(M, b):
     """3x3 linear solve, Gaussian elimination with partial pivoting (what LAPACK's gesv does;
     here without loading LAPACK into the compiled code, which cost ~0.3 s per process)."""
@@ -592,6 +651,61 @@ def _nb_solve3(M, b):
             acc -= A[r, c] * x[c]
         x[r] = acc / A[r, r]
     return x
+
+
+@_njit
+def _nb_circle_fit(px, py, npt):
+    """:func:`_circle_fit` of the points ``(px[:npt], py[:npt])``, compiled (sums in another
+    order): ``(cx, cy, radius, robust sigma)``."""
+    keep = np.ones(npt, np.bool_)
+    new = np.empty(npt, np.bool_)
+    res = np.empty(npt)
+    ccx = ccy = rr = 0.0
+    mad = 0.0
+    for _ in range(3):
+        nk = 0
+        mx = my = 0.0
+        for i in range(npt):
+            if keep[i]:
+                mx += px[i]
+                my += py[i]
+                nk += 1
+        mx /= nk
+        my /= nk
+        M = np.zeros((3, 3))
+        bb = np.zeros(3)
+        for i in range(npt):
+            if keep[i]:
+                ax, ay = 2.0 * (px[i] - mx), 2.0 * (py[i] - my)
+                rhs = (px[i] - mx) ** 2 + (py[i] - my) ** 2
+                row = (ax, ay, 1.0)
+                for a in range(3):
+                    bb[a] += row[a] * rhs
+                    for b in range(3):
+                        M[a, b] += row[a] * row[b]
+        sol = _nb_solve3(M, bb)
+        ccx, ccy = sol[0] + mx, sol[1] + my
+        rr = math.sqrt(max(sol[2] + sol[0] * sol[0] + sol[1] * sol[1], 0.0))
+        ak = np.empty(nk)
+        q = 0
+        for i in range(npt):
+            res[i] = math.hypot(px[i] - ccx, py[i] - ccy) - rr
+            if keep[i]:
+                ak[q] = abs(res[i])
+                q += 1
+        mad = 1.4826 * np.median(ak) + 1e-3
+        n_new = 0
+        same = True
+        for i in range(npt):
+            new[i] = abs(res[i]) < 3 * mad
+            if new[i]:
+                n_new += 1
+            if new[i] != keep[i]:
+                same = False
+        if n_new < 12 or same:
+            break
+        keep[:] = new
+    return ccx, ccy, rr, mad
 
 
 @_njit
@@ -649,54 +763,7 @@ def _nb_pin_round(roi, cx, cy, r, disc, ring_th, dirs, x0, y0, out):
         npt += 1
     if npt < 12:
         return False
-    keep = np.ones(npt, np.bool_)
-    new = np.empty(npt, np.bool_)
-    res = np.empty(npt)
-    ccx = ccy = rr = 0.0
-    mad = 0.0
-    for _ in range(3):
-        nk = 0
-        mx = my = 0.0
-        for i in range(npt):
-            if keep[i]:
-                mx += px[i]
-                my += py[i]
-                nk += 1
-        mx /= nk
-        my /= nk
-        M = np.zeros((3, 3))
-        bb = np.zeros(3)
-        for i in range(npt):
-            if keep[i]:
-                ax, ay = 2.0 * (px[i] - mx), 2.0 * (py[i] - my)
-                rhs = (px[i] - mx) ** 2 + (py[i] - my) ** 2
-                row = (ax, ay, 1.0)
-                for a in range(3):
-                    bb[a] += row[a] * rhs
-                    for b in range(3):
-                        M[a, b] += row[a] * row[b]
-        sol = _nb_solve3(M, bb)
-        ccx, ccy = sol[0] + mx, sol[1] + my
-        rr = math.sqrt(max(sol[2] + sol[0] * sol[0] + sol[1] * sol[1], 0.0))
-        ak = np.empty(nk)
-        q = 0
-        for i in range(npt):
-            res[i] = math.hypot(px[i] - ccx, py[i] - ccy) - rr
-            if keep[i]:
-                ak[q] = abs(res[i])
-                q += 1
-        mad = 1.4826 * np.median(ak) + 1e-3
-        n_new = 0
-        same = True
-        for i in range(npt):
-            new[i] = abs(res[i]) < 3 * mad
-            if new[i]:
-                n_new += 1
-            if new[i] != keep[i]:
-                same = False
-        if n_new < 12 or same:
-            break
-        keep[:] = new
+    ccx, ccy, rr, mad = _nb_circle_fit(px, py, npt)
     out[0], out[1], out[2] = ccx, ccy, rr
     out[3] = mad
     return True

@@ -154,6 +154,52 @@ def test_compiled_pin_refinement_equals_reference(look, monkeypatch):
             assert np.linalg.norm(a[0] - truth[k]) < 0.15
 
 
+def test_compiled_shadow_fallback_equals_reference(monkeypatch):
+    """The compiled sharp-edge fit (pins casting a shadow) gives the numpy reference's centre
+    and radius (to round-off) where it is accepted, and declines where the reference does (a
+    pin smeared by motion along x: its half-contrast edge is no circle either)."""
+    import cv2
+
+    from pipeline import detect as de
+
+    if not de._HAVE_NUMBA:
+        pytest.skip("numba not installed: only the reference path exists")
+    img, meta = _frame("backlit", width_px=480, noise=0.005)
+    P = np.array(meta["pins_px"])
+    r0 = sy.LOOKS["backlit"].pin_radius_d1 * meta["px_per_d1"]
+    yy, xx = np.mgrid[0:img.shape[0], 0:img.shape[1]]
+    pin = np.zeros(img.shape, bool)
+    shadow = np.zeros(img.shape, np.float32)
+    for x, y in P:
+        pin |= np.hypot(xx - x, yy - y) < r0 - 0.5
+        shadow = np.maximum(shadow, (np.hypot(xx - x - 0.4 * r0, yy - y - 0.4 * r0) < r0)
+                            .astype(np.float32))
+    shadow = cv2.GaussianBlur(shadow, (0, 0), 0.15 * r0)
+    shadowed = np.clip(np.rint(img * np.where(pin, 1.0, 1.0 - 0.55 * shadow)), 0, 255)
+    smeared = cv2.blur(img.astype(np.float32), (25, 1))
+    calls = []  # whether the reference's fallback kept its fit (the radius it was given)
+
+    def ref(roi, c, r, *a):
+        out = _sharp_edge(roi, c, r, *a)
+        calls.append(out[1] != r)
+        return out
+
+    _sharp_edge = cal._sharp_edge_circle
+    monkeypatch.setattr(cal, "_sharp_edge_circle", ref)
+    for frame, accepted in ((shadowed, True), (smeared, False)):
+        for k in range(4):
+            monkeypatch.setattr(de, "USE_COMPILED", True)
+            a = cal.refine_pin(frame, P[k], r0, rounds=1)
+            monkeypatch.setattr(de, "USE_COMPILED", False)
+            n0 = len(calls)
+            b = cal.refine_pin(frame, P[k], r0, rounds=1)
+            assert len(calls) == n0 + 1 and calls[-1] == accepted  # tried; kept or not
+            np.testing.assert_allclose(a[0], b[0], atol=1e-9)
+            assert a[1] == pytest.approx(b[1], abs=1e-9)
+            if accepted:  # the pin's own edge (the half-contrast fit is ~2 px off)
+                assert np.linalg.norm(a[0] - P[k]) < 0.3
+
+
 def _rod_frames(look="backlit", **kw):
     """First and last frame of a SYNTHETIC pre-T1 rod push (sliding pins move ~40 px)."""
     t = (np.arange(2) + 0.4) / 500.0
