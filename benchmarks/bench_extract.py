@@ -15,7 +15,8 @@ E_hat 1.13, w = sqrt(3), T_lambda 31 ms, filmed at 1000 fps, 640 px wide), as in
 ``data/make_examples.py``.
 
 Throughput: on the 640x480 videos, plain ``cv2.VideoCapture`` decoding of the same file is timed
-against the full extraction (median of 5 alternated runs), as wall-clock and as process CPU
+against the full extraction (median of 9 alternated runs, ``--reps N``; with the lowest and
+highest of the per-round wall ratios, the spread of the host), as wall-clock and as process CPU
 time (the CPU ratio is the robust figure on a shared machine; process CPU time includes the
 decoding thread). The 1-minute load average is printed with every case. The one-off cost of
 a new process (numba's compiled kernels loaded from their cache, or compiled if the cache is
@@ -363,6 +364,7 @@ def main(argv) -> int:
     if "--detector" in argv:
         return detector_only(Path(argv[argv.index("--detector") + 1]))
     quick = "--quick" in argv
+    reps = int(argv[argv.index("--reps") + 1]) if "--reps" in argv else 9
     print(f"python {platform.python_version()}, {platform.machine()}; all videos SYNTHETIC")
     rows = []
     cold = None
@@ -378,7 +380,7 @@ def main(argv) -> int:
                  1e3 * cpu / len(res.table)}
             if c["width_px"] == 640:
                 dw, dc, ew, ec = [], [], [], []
-                for _ in range(5):
+                for _ in range(reps):
                     a, b, n = decode_only(path)
                     dw.append(a)
                     dc.append(b)
@@ -391,6 +393,8 @@ def main(argv) -> int:
                 r["extract_cpu_ms_per_frame"] = 1e3 * statistics.median(ec) / n
                 r["throughput_wall"] = statistics.median(dw) / statistics.median(ew)
                 r["throughput_cpu"] = statistics.median(dc) / statistics.median(ec)
+                ratios = [a / b for a, b in zip(dw, ew, strict=True)]
+                r["throughput_wall_range"] = [min(ratios), max(ratios)]
             r["load_avg_1min"] = os.getloadavg()[0]
             rows.append(r)
             print(json.dumps(r), flush=True)
@@ -410,10 +414,11 @@ def main(argv) -> int:
     print("\n| case | post-T1 frames ok | RMS px | max px | RMS % final | T1 frame err | "
           "sub-frame err | mean signed err first 10 / next 20 px | "
           "extract ms/frame wall / CPU | decode ms/frame wall / CPU | "
-          "throughput wall / CPU | load avg |")
+          f"throughput wall (rounds' range) / CPU, median of {reps} | load avg |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        thr = (f"{r['throughput_wall']:.2f} / {r['throughput_cpu']:.2f}"
+        thr = (f"{r['throughput_wall']:.2f} ({r['throughput_wall_range'][0]:.2f}-"
+               f"{r['throughput_wall_range'][1]:.2f}) / {r['throughput_cpu']:.2f}"
                if "throughput_wall" in r else "")
         dec = (f"{r['decode_ms_per_frame']:.2f} / {r['decode_cpu_ms_per_frame']:.2f}"
                if "decode_ms_per_frame" in r else "")
