@@ -153,7 +153,8 @@ class FitResult:
         ``l1_final_m`` (m; ``l1_final_norm`` for normalised input); per run ``t0_s_<i>``,
         ``l1_final_m_<i>`` for a global fit. Columns: ``value``, ``stderr``, ``rel_stderr``,
         ``vary`` (fitted, or derived/fixed), ``determination`` (``"good"`` < 5 %,
-        ``"fair"`` < 25 %, ``"poor"`` otherwise or unknown).
+        ``"fair"`` < 25 %, ``"poor"`` otherwise or unknown; for ``t0_s``, stderr relative to
+        the frame interval).
     derived : DataFrame
         Index: ``lambda`` (Pa·s/m), ``mu`` (Pa·s/m), ``E`` (N/m), plus ``lambda_paper_Pa_s``,
         ``mu_paper_mPa_m_s``, ``E_paper_mN_m`` (the numbers Table I would print); for DS
@@ -969,7 +970,12 @@ def _run_fit(runs: list[_Run], *, model: str, method: str, criterion: float, gam
     vdf = pd.DataFrame(rows, columns=["name", "value", "stderr", "vary"]).set_index("name")
     vdf["stderr"] = pd.to_numeric(vdf["stderr"], errors="coerce").astype(float)
     vdf["rel_stderr"] = (vdf["stderr"] / vdf["value"].abs()).astype(float)
-    vdf["determination"] = [_determination(r) for r in vdf["rel_stderr"]]
+    # a T1-time offset is judged against the frame interval, not its value (which is ~0 when
+    # stage one's T1 instant is right)
+    frame_s = ({problem.pname("t0_s", i): float(np.median(np.diff(r.t)))
+                for i, r in enumerate(problem.runs)} if method == "joint" else {})
+    vdf["determination"] = [_determination(vdf.at[n, "stderr"] / frame_s[n]) if n in frame_s
+                            else _determination(r) for n, r in vdf["rel_stderr"].items()]
     vdf = vdf[["value", "stderr", "rel_stderr", "vary", "determination"]]
 
     # ---- correlations

@@ -34,6 +34,9 @@ def test_joint_recovers_noise_free_truth():
     assert res.values.loc["E_hat", "value"] == pytest.approx(0.7, rel=2e-3)
     assert res.values.loc["T_lambda_s", "value"] == pytest.approx(0.05, rel=2e-3)
     assert abs(res.values.loc["t0_s", "value"]) < 2e-4
+    # the T1 offset (truth 0) is judged against the 4 ms frame interval, not its own ~0 value
+    t0 = res.values.loc["t0_s"]
+    assert t0["stderr"] < 0.05 * 4e-3 < t0["rel_stderr"] and t0["determination"] == "good"
     # derived through simulator.units
     assert res.derived.loc["E", "value"] == pytest.approx(0.7 * GAMMA, rel=2e-3)
     assert res.derived.loc["mu_star_DS", "value"] == pytest.approx(
