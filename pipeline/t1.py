@@ -3,9 +3,15 @@ r"""The T1 instant from the per-frame detections.
 The detector's ``signed_l1_px`` (from the four lateral films alone) is negative while the old
 central film exists and positive once the new film l1 does; it crosses zero at the four-fold
 vertex. The T1 frame is the first frame of the final run of post-T1 frames (isolated glitches
-tolerated), and the sub-frame instant is the zero crossing of ``signed_l1_px`` interpolated
-linearly between the last pre-T1 and the first post-T1 frame (across the frames between them
-if some could not be measured: :attr:`T1Estimate.n_gap` says how many). A video that starts at
+tolerated), and the sub-frame instant is where the old central film's length reaches zero: the
+line through the last two pre-T1 lengths, extrapolated forward and kept between the last pre-T1
+and the first post-T1 frame (across the frames between them if some could not be measured:
+:attr:`T1Estimate.n_gap` says how many). The old film shrinks at a nearly steady rate into the
+T1, while the new film grows several times faster and at once slows down (or, in a drawn
+relaxation, starts at a finite length): interpolating between the last pre-T1 and the first
+post-T1 length put the instant 0.2-0.65 frame early on every SYNTHETIC set measured (two
+renderers, VF+ST simulations), the forward line within 0.1 frame of the truth (docs). With a
+single pre-T1 frame the interpolation is used. A video that starts at
 the T1 (no pre-T1 frame) gets the instant by extrapolating the first post-T1 lengths back to
 zero, limited to one frame interval; one that starts after it (the extrapolation reaches back
 more than :data:`MAX_BACK_FRAMES` frames, or the first length is already a large fraction of
@@ -46,7 +52,10 @@ class T1Estimate:
         Sub-frame instant of the T1 in frame units (frame index where t_s = 0), in
         ``(frame - 1, frame]``.
     method : str
-        ``"zero-crossing"``, ``"extrapolated"`` (video starts at the T1) or ``"manual"``.
+        ``"old-film line"`` (the shrinking old film extrapolated to zero), ``"zero-crossing"``
+        (interpolated between the last pre-T1 and first post-T1 lengths: one pre-T1 frame, or
+        lengths that do not shrink), ``"extrapolated"`` (video starts at the T1) or
+        ``"manual"``.
     n_pre, n_post : int
         Frames classified before / after the T1.
     n_gap : int
@@ -127,15 +136,20 @@ def find_t1(frames, phase, signed_l1_px, *, min_post: int = 3, glitch_frac: floa
         p = int(pre_before[-1])
         fp, sp = int(frames[idx[p]]), float(s[idx[p]])
         sf = float(s[idx[f_pos]])
-        if sf > sp:
-            tc = fp + (0.0 - sp) / (sf - sp) * (f - fp)
-        else:
-            tc = float(f)
+        tc, method = math.nan, "old-film line"
+        if n_pre >= 2:
+            q = int(pre_before[-2])
+            fq, sq = int(frames[idx[q]]), float(s[idx[q]])
+            rate = (sp - sq) / (fp - fq)  # > 0: the old film shrinks (px per frame)
+            if rate > 0:
+                tc = fp - sp / rate
+        if not math.isfinite(tc):
+            method = "zero-crossing"
+            tc = fp + (0.0 - sp) / (sf - sp) * (f - fp) if sf > sp else float(f)
         # frames between fp and f not measured: the crossing may be anywhere in that gap
         tc = float(np.clip(tc, fp, f))
         return T1Estimate(frame=max(fp + 1, math.ceil(tc)), time_frames=tc,
-                          method="zero-crossing", n_pre=n_pre, n_post=n_post_total,
-                          n_gap=f - fp - 1)
+                          method=method, n_pre=n_pre, n_post=n_post_total, n_gap=f - fp - 1)
     # no pre-T1 frame: the video must start at the T1
     first = s[idx[f_pos]]
     tail = s[idx[post]][-max(3, n_post_total // 10):]

@@ -20,9 +20,37 @@ def _series(n_pre, n_post, t1_frac=0.3, rate=4.0):
 def test_zero_crossing_exact_for_linear_signal():
     f, ph, s, tc = _series(10, 30)
     t1 = find_t1(f, ph, s)
-    assert t1.frame == 10 and t1.method == "zero-crossing"
+    assert t1.frame == 10 and t1.method == "old-film line"
     assert t1.time_frames == pytest.approx(tc, abs=1e-12)
     assert t1.n_pre == 10 and t1.n_post == 30
+
+
+@pytest.mark.parametrize("t1_frac", [0.1, 0.5, 0.9])
+def test_instant_from_the_shrinking_old_film_not_the_fast_new_one(t1_frac):
+    """The old film shrinks steadily into the T1 (4 px/frame); the new film grows 6x faster,
+    from a finite length and slowing down. The instant is where the old film's line reaches
+    zero; interpolating between the last pre-T1 and first post-T1 lengths (the earlier method)
+    would put it early by a fraction of the frame that depends on the post-T1 growth."""
+    f = np.arange(40)
+    tc = 9 + t1_frac
+    s = np.where(f < tc, 4.0 * (f - tc), 3.0 + 60.0 * (1 - np.exp(-(f - tc) / 2.5)))
+    ph = np.where(f < tc, "pre", "post")
+    t1 = find_t1(f, ph, s)
+    assert t1.frame == 10 and t1.method == "old-film line"
+    assert t1.time_frames == pytest.approx(tc, abs=1e-12)
+    secant = 9 - s[9] / (s[10] - s[9])
+    assert tc - secant > 0.05  # (what the interpolation gave)
+
+
+def test_one_pre_t1_frame_or_no_shrinking_interpolates():
+    f, ph, s, tc = _series(1, 30)  # only frame 0 before the T1
+    t1 = find_t1(f, ph, s)
+    assert t1.method == "zero-crossing" and t1.time_frames == pytest.approx(tc)
+    f, ph, s, tc = _series(10, 30)
+    s[8] = s[9] + 1.0  # the last two pre-T1 lengths do not shrink (noise)
+    t1 = find_t1(f, ph, s)
+    assert t1.method == "zero-crossing"
+    assert t1.time_frames == pytest.approx(9 - s[9] / (s[10] - s[9]))
 
 
 def test_glitches_and_missing_frames_tolerated():
