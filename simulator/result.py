@@ -125,7 +125,8 @@ class SimResult:
     def time_to_fraction(self, p: float, l1_final: float | None = None) -> float:
         """First time at which l1 reaches the fraction ``p`` of its final length.
 
-        ``p = 0.8`` is the paper's t80. Linear interpolation between recorded steps.
+        ``p = 0.8`` is the paper's t80. Between recorded steps, the shape-preserving cubic
+        through them (:func:`simulator.timescale.crossing_time` with ``smooth=True``).
 
         Parameters
         ----------
@@ -153,11 +154,8 @@ class SimResult:
                     f"give l1_final (e.g. Geometry.l1_equilibrium_estimate())")
             l1_final = self.l1_final
         target = p * float(l1_final)
-        idx = np.nonzero(ls >= target)[0]
-        if idx.size == 0:
+        if not np.any(ls >= target):
             raise ValueError(f"l1 never reaches {p:g} of its final length in this run")
-        i = int(idx[0])
-        if i == 0:
-            return float(ts[0])
-        t0, t1, l0, l1 = ts[i - 1], ts[i], ls[i - 1], ls[i]
-        return float(t0 + (target - l0) * (t1 - t0) / (l1 - l0))
+        from .timescale import crossing_time
+
+        return crossing_time(ts, ls, target, smooth=True)

@@ -50,10 +50,12 @@ def _check_p(p: float) -> float:
     return p
 
 
-def crossing_time(t, y, level: float) -> float:
+def crossing_time(t, y, level: float, *, smooth: bool = False) -> float:
     """First time at which the sampled curve ``y(t)`` reaches ``level``.
 
-    Linear interpolation between the two samples that bracket the first upward crossing.
+    Linear interpolation between the two samples that bracket the first upward crossing, or
+    (``smooth=True``) the shape-preserving cubic (PCHIP, Fritsch-Carlson) through them and
+    their neighbours.
 
     Parameters
     ----------
@@ -63,6 +65,13 @@ def crossing_time(t, y, level: float) -> float:
         Curve values (same unit as ``level``).
     level : float
         The level to reach.
+    smooth : bool
+        For a smooth curve known at sparse samples (a simulation's accepted steps): between
+        steps a rising, decelerating l1 lies above the chord, so the linear crossing is late
+        by O(h^2) in the step h; the cubic's error is O(h^3) (at the simulator's default
+        rtol, w = 1: t80 +0.99 -> +0.25 %, t99 +2.06 -> +1.10 % against a converged run; the
+        rest is the steps' own error). Measured, noisy curves: keep the linear default (a
+        cubic through noise invents structure).
 
     Returns
     -------
@@ -82,7 +91,21 @@ def crossing_time(t, y, level: float) -> float:
     if i == 0:
         return float(t[0])
     t0, t1, y0, y1 = t[i - 1], t[i], y[i - 1], y[i]
-    return float(t0 + (level - y0) * (t1 - t0) / (y1 - y0))
+    tc = float(t0 + (level - y0) * (t1 - t0) / (y1 - y0))
+    if not smooth or t.size < 3:
+        return tc
+    from scipy.interpolate import PchipInterpolator
+    from scipy.optimize import brentq
+
+    # PCHIP's slope at a sample depends on its two neighbours only: samples i-2 .. i+1 give
+    # the slopes at both ends of the bracket exactly as the whole curve's interpolant would
+    lo, hi = max(i - 2, 0), min(i + 2, t.size)
+    f = PchipInterpolator(t[lo:hi], y[lo:hi])
+    g0, g1 = float(f(t0)) - level, float(f(t1)) - level
+    if not (g0 < 0 <= g1):  # (PCHIP keeps the samples: only a degenerate bracket lands here)
+        return tc
+    return float(brentq(lambda x: float(f(x)) - level, t0, t1, xtol=1e-14 * max(1.0, t1),
+                        rtol=4 * np.finfo(float).eps))
 
 
 @dataclass(frozen=True)
@@ -172,7 +195,8 @@ def plateau(t, l1, *, tail_fraction: float = 0.2, min_points: int = 5,
 
 
 def sim_time_to_fraction(t_sim, l1_sim, p: float, *, l1_final: float | None = None) -> float:
-    """Dimensionless time at which a simulated l1 reaches ``p`` of its final length.
+    """Dimensionless time at which a simulated l1 reaches ``p`` of its final length (the
+    smooth crossing of :func:`crossing_time` between the accepted steps).
 
     Parameters
     ----------
@@ -186,7 +210,7 @@ def sim_time_to_fraction(t_sim, l1_sim, p: float, *, l1_final: float | None = No
     t, y = _as_xy(t_sim, l1_sim, "simulation")
     p = _check_p(p)
     lf = float(y[-1]) if l1_final is None else float(l1_final)
-    return crossing_time(t, y, p * lf)
+    return crossing_time(t, y, p * lf, smooth=True)
 
 
 def t_lambda_from_criterion(t_exp_s, l1_exp, t_sim, l1_sim, p: float, *,

@@ -29,6 +29,40 @@ def test_crossing_time_analytic_exponential():
         assert ts.crossing_time(t, y, p) == pytest.approx(-T * math.log(1 - p), rel=1e-8)
 
 
+def test_smooth_crossing_converges_at_third_order_on_sparse_samples():
+    """y = 1 - exp(-t) sampled every h: the linear crossing's error falls as h^2, the smooth
+    (PCHIP) crossing's as h^3 and is far smaller at the simulator's sparse steps (h ~ 0.3)."""
+    errs = {False: [], True: []}
+    hs = [0.4, 0.2, 0.1, 0.05]
+    for h in hs:
+        t = np.arange(0.0, 12.0, h) + 0.013  # (crossings not on a sample)
+        y = 1 - np.exp(-t)
+        for smooth in (False, True):
+            errs[smooth].append(abs(ts.crossing_time(t, y, 0.85, smooth=smooth)
+                                    - (-math.log(0.15))))
+    order = {k: np.polyfit(np.log(hs), np.log(v), 1)[0] for k, v in errs.items()}
+    assert 1.8 < order[False] < 2.2 and order[True] > 2.7
+    assert errs[True][0] < 0.1 * errs[False][0]
+    # the crossing is the first one, and the samples themselves are kept
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    assert ts.crossing_time(t, [0.0, 0.5, 0.9, 1.0], 0.5, smooth=True) == pytest.approx(1.0)
+
+
+def test_time_to_fraction_at_default_tolerance_near_a_converged_run():
+    """vf at w = 1 (48 recorded steps at the default rtol): t80 within 0.35 % and t99 within
+    1.3 % of a run at rtol 1e-8 (with linear interpolation between the steps: +0.99 % and
+    +2.06 %; H27's independent code measured the same)."""
+    g = sim.Geometry.symmetric(1.0)
+    r = sim.simulate("vf", sim.Params(), g)
+    ref = sim.simulate("vf", sim.Params(rtol=1e-8), g)
+    for p, tol in ((0.8, 3.5e-3), (0.99, 1.3e-2)):
+        assert abs(r.time_to_fraction(p) / ref.time_to_fraction(p) - 1) < tol
+    t, l1 = r.columns["t"], r.columns["l1"]
+    lin = ts.crossing_time(t, l1, 0.8 * r.l1_final)
+    assert lin / ref.time_to_fraction(0.8) - 1 > 8e-3  # (what the linear crossing gave)
+    assert ts.sim_time_to_fraction(t, l1, 0.8) == r.time_to_fraction(0.8)
+
+
 @pytest.mark.parametrize("p", [0.85, 0.99])
 def test_t_lambda_recovers_known_scale_from_a_scaled_simulation(p):
     # An "experiment" that IS the simulation in seconds with T_lambda = 0.123 s (and a
