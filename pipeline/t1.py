@@ -3,15 +3,18 @@ r"""The T1 instant from the per-frame detections.
 The detector's ``signed_l1_px`` (from the four lateral films alone) is negative while the old
 central film exists and positive once the new film l1 does; it crosses zero at the four-fold
 vertex. The T1 frame is the first frame of the final run of post-T1 frames (isolated glitches
-tolerated), and the sub-frame instant is where the old central film's length reaches zero: the
-line through the last two pre-T1 lengths, extrapolated forward and kept between the last pre-T1
-and the first post-T1 frame (across the frames between them if some could not be measured:
-:attr:`T1Estimate.n_gap` says how many). The old film shrinks at a nearly steady rate into the
-T1, while the new film grows several times faster and at once slows down (or, in a drawn
-relaxation, starts at a finite length): interpolating between the last pre-T1 and the first
-post-T1 length put the instant 0.2-0.65 frame early on every SYNTHETIC set measured (two
-renderers, VF+ST simulations), the forward line within 0.1 frame of the truth (docs). With a
-single pre-T1 frame the interpolation is used. A video that starts at
+tolerated), and the sub-frame instant is where the old central film's length reaches zero: a
+straight line through the last pre-T1 lengths (:func:`old_film_zero`), extrapolated forward and
+kept between the last pre-T1 and the first post-T1 frame (across the frames between them if
+some could not be measured: :attr:`T1Estimate.n_gap` says how many). A steady push of the rod
+shrinks the old film at a steady rate (quasi-statically its length is d1 (1 - w/sqrt(3)), linear
+in the rod's position), while the new film grows several times faster and at once slows down
+(or, in a drawn relaxation, starts at a finite length): interpolating between the last pre-T1
+and the first post-T1 length put the instant 0.2-0.65 frame early on every SYNTHETIC set
+measured (two renderers, VF+ST simulations), the forward line within 0.17 frame (docs). Where
+the pre-T1 lengths are too noisy for the line (its predicted scatter above
+:data:`MAX_LINE_STD_FRAMES`), and with a single pre-T1 frame, the interpolation is used: it is
+biased but stable. A video that starts at
 the T1 (no pre-T1 frame) gets the instant by extrapolating the first post-T1 lengths back to
 zero, limited to one frame interval; one that starts after it (the extrapolation reaches back
 more than :data:`MAX_BACK_FRAMES` frames, or the first length is already a large fraction of
@@ -40,6 +43,54 @@ class T1NotFound(ValueError):
 MAX_BACK_FRAMES = 4.0
 
 
+#: the old film's line is fitted to this many last pre-T1 lengths (least squares) ...
+LINE_POINTS = 4
+#: ... or to the last two where a quadratic term over the last :data:`NOISE_POINTS` is
+#: significant (> 3 standard errors: the approach speeds up or slows down); those points'
+#: residuals give the noise of the lengths
+NOISE_POINTS = 6
+#: the line's zero is used while its predicted standard error is below this (frames); noisier
+#: lengths (slow approach, faint films) fall back to the interpolation (on simulated series:
+#: at noise / shrink rate 0.1 the line's rms error is 0.03-0.10 frame against the
+#: interpolation's 0.11-0.29; from about 0.3 the interpolation is as good or better)
+MAX_LINE_STD_FRAMES = 0.25
+
+
+def old_film_zero(frames, signed, lo: float, hi: float) -> float:
+    """Where the old film's signed length (negative, rising to 0) reaches zero, from its last
+    pre-T1 samples ``(frames, signed)`` (increasing frames; at least 2), clipped to
+    ``[lo, hi]``; NaN where the lengths do not shrink or are too noisy for the line
+    (:data:`LINE_POINTS`, :data:`NOISE_POINTS`, :data:`MAX_LINE_STD_FRAMES`)."""
+    x = np.asarray(frames, dtype=float)
+    y = np.asarray(signed, dtype=float)
+    n = x.size
+    if n < 2:
+        return math.nan
+    sigma, curved = None, False
+    m = min(NOISE_POINTS, n)
+    if m >= 5:
+        X = x[-m:] - x[-1]
+        A = np.column_stack([X * X, X, np.ones_like(X)])
+        coef, *_ = np.linalg.lstsq(A, y[-m:], rcond=None)
+        res = y[-m:] - A @ coef
+        sigma = math.sqrt(float(res @ res) / (m - 3))
+        se2 = sigma * math.sqrt(float(np.linalg.inv(A.T @ A)[0, 0]))
+        curved = abs(coef[0]) > 3.0 * se2 + 1e-12 * max(1.0, abs(coef[1]))
+    k = 2 if curved else min(LINE_POINTS, n)
+    xk, yk = x[-k:], y[-k:]
+    xm = float(xk.mean())
+    sxx = float(((xk - xm) ** 2).sum())
+    rate = float(((xk - xm) * (yk - yk.mean())).sum()) / sxx  # (px per frame, > 0: shrinking)
+    if not rate > 0:
+        return math.nan
+    tc = xm - float(yk.mean()) / rate
+    if sigma is not None:
+        std = sigma / rate * math.sqrt(1.0 / k + (tc - xm) ** 2 / sxx)
+        if not std <= MAX_LINE_STD_FRAMES:
+            return math.nan
+    return float(np.clip(tc, lo, hi))
+
+
 @dataclass(frozen=True)
 class T1Estimate:
     """Where the T1 happened.
@@ -52,10 +103,10 @@ class T1Estimate:
         Sub-frame instant of the T1 in frame units (frame index where t_s = 0), in
         ``(frame - 1, frame]``.
     method : str
-        ``"old-film line"`` (the shrinking old film extrapolated to zero), ``"zero-crossing"``
-        (interpolated between the last pre-T1 and first post-T1 lengths: one pre-T1 frame, or
-        lengths that do not shrink), ``"extrapolated"`` (video starts at the T1) or
-        ``"manual"``.
+        ``"old-film line"`` (the shrinking old film extrapolated to zero: :func:`old_film_zero`),
+        ``"zero-crossing"`` (interpolated between the last pre-T1 and first post-T1 lengths:
+        one pre-T1 frame, or lengths that do not shrink or are too noisy for the line),
+        ``"extrapolated"`` (video starts at the T1) or ``"manual"``.
     n_pre, n_post : int
         Frames classified before / after the T1.
     n_gap : int
@@ -136,13 +187,8 @@ def find_t1(frames, phase, signed_l1_px, *, min_post: int = 3, glitch_frac: floa
         p = int(pre_before[-1])
         fp, sp = int(frames[idx[p]]), float(s[idx[p]])
         sf = float(s[idx[f_pos]])
-        tc, method = math.nan, "old-film line"
-        if n_pre >= 2:
-            q = int(pre_before[-2])
-            fq, sq = int(frames[idx[q]]), float(s[idx[q]])
-            rate = (sp - sq) / (fp - fq)  # > 0: the old film shrinks (px per frame)
-            if rate > 0:
-                tc = fp - sp / rate
+        last = idx[pre_before[-NOISE_POINTS:]]
+        tc, method = old_film_zero(frames[last], s[last], fp, f), "old-film line"
         if not math.isfinite(tc):
             method = "zero-crossing"
             tc = fp + (0.0 - sp) / (sf - sp) * (f - fp) if sf > sp else float(f)

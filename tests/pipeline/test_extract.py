@@ -454,16 +454,16 @@ def test_no_thread_left_when_a_video_has_no_pins(tmp_path):
 #: second post-T1 frame without the meaningless pre -> post "motion" term (SDS: its frame 26
 #: re-traced, 0.08 px; every later row by ~1e-4 px through the tracking chain); in session 8
 #: the T1 instant by the old film's line instead of the interpolation (SDS frame 24.05 -> 24.47,
-#: BLG 59.06 -> 59.72; truth 24.49 and 59.71), the rows unchanged.
+#: BLG 59.06 -> 59.65; truth 24.49 and 59.71), the rows unchanged.
 #: Keyed by the first 16 hex digits of the video's sha256 (a re-rendered video is skipped).
 _BUNDLED_TABLES = {
     "sds": ("020672f2e5ac44a6", dict(n=337, n_ok=312, t1_frame=25,
-                                     t1_time_s=0.024470989446922872, l1=64818.99791861401,
+                                     t1_time_s=0.024470253226898244, l1=64818.99791861401,
                                      l1_f=12063570.478122225, xy=261455.8899837624,
                                      arc=64819.0007415314, err=7.634964549466707,
                                      old=476.7290095777818)),
     "blg": ("b27f82922e5a652a", dict(n=1454, n_ok=1394, t1_frame=60,
-                                     t1_time_s=0.11943245610432306, l1=283805.6470718917,
+                                     t1_time_s=0.11930764186605655, l1=283805.6470718917,
                                      l1_f=226606019.21441725, xy=1165842.3860814967,
                                      arc=283805.73180559627, err=38.994259347213045,
                                      old=1147.247049998582)),

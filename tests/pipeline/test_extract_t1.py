@@ -42,15 +42,69 @@ def test_instant_from_the_shrinking_old_film_not_the_fast_new_one(t1_frac):
     assert tc - secant > 0.05  # (what the interpolation gave)
 
 
+def _kink(tc, rate=3.0, ratio=6.0, noise=0.0, rng=None, power=1.0, n=40):
+    """SYNTHETIC signed lengths: the old film -rate * (tc - f)**power, the new film growing
+    ratio x faster and slowing down; phases as the truth has them."""
+    f = np.arange(n)
+    d = np.abs(f - tc)
+    s = np.where(f < tc, -rate * d ** power, ratio * rate * 2.5 * (1 - np.exp(-d / 2.5)))
+    if noise:
+        s = s + rng.normal(0.0, noise, n)
+    return f, np.where(f < tc, "pre", "post"), s
+
+
+def test_line_through_noisy_lengths_beats_the_interpolation_on_average():
+    """Noise 0.15 px on a 3 px/frame shrink (0.05 of the rate), 300 T1 phases: the line's
+    instant is unbiased and ~6x less scattered than the interpolation's."""
+    rng = np.random.default_rng(5)
+    err, err_interp = [], []
+    for _ in range(300):
+        tc = 15 + rng.uniform(0.01, 0.99)
+        f, ph, s = _kink(tc, noise=0.15, rng=rng)
+        t1 = find_t1(f, ph, s)
+        assert t1.method == "old-film line"
+        err.append(t1.time_frames - tc)
+        err_interp.append(15 - s[15] / (s[16] - s[15]) - tc)
+    err, err_interp = np.array(err), np.array(err_interp)
+    assert abs(err.mean()) < 0.01 and np.sqrt(np.mean(err ** 2)) < 0.05
+    assert np.sqrt(np.mean(err_interp ** 2)) > 0.25
+
+
+def test_too_noisy_old_film_falls_back_to_the_interpolation():
+    """A slow approach (0.3 px/frame) measured with 0.3 px noise: the line's zero would scatter
+    by more than a frame, so the interpolation is used."""
+    rng = np.random.default_rng(2)
+    f, ph, s = _kink(15.4, rate=0.3, noise=0.3, rng=rng)
+    t1 = find_t1(f, ph, s)
+    assert t1.method == "zero-crossing"
+    assert t1.time_frames == pytest.approx(15 - s[15] / (s[16] - s[15]))
+
+
+@pytest.mark.parametrize("power", [0.8, 1.3])
+def test_a_curved_approach_uses_the_last_two_lengths(power):
+    """An old film shrinking as (t1 - t)**power (speeding up, or slowing down, into the T1):
+    the quadratic term is significant and the line through the last two lengths is used, which
+    is nearer the truth than a line through four (0.15 / 0.30 frame off at 0.8; 0.13 / 0.26
+    at 1.3)."""
+    tc = 15.3
+    f, ph, s = _kink(tc, power=power)
+    t1 = find_t1(f, ph, s)
+    two = 15 - s[15] / (s[15] - s[14])
+    a, b = np.polyfit(f[12:16], s[12:16], 1)
+    assert t1.method == "old-film line" and t1.time_frames == pytest.approx(two, abs=1e-9)
+    assert abs(t1.time_frames - tc) < 0.6 * abs(-b / a - tc)
+
+
 def test_one_pre_t1_frame_or_no_shrinking_interpolates():
     f, ph, s, tc = _series(1, 30)  # only frame 0 before the T1
     t1 = find_t1(f, ph, s)
     assert t1.method == "zero-crossing" and t1.time_frames == pytest.approx(tc)
-    f, ph, s, tc = _series(10, 30)
-    s[8] = s[9] + 1.0  # the last two pre-T1 lengths do not shrink (noise)
+    f, ph, s, tc = _series(3, 30)
+    s[1] = s[2] + 1.0  # the last pre-T1 lengths do not shrink (noise)
+    s[0] = s[1] + 1.0
     t1 = find_t1(f, ph, s)
     assert t1.method == "zero-crossing"
-    assert t1.time_frames == pytest.approx(9 - s[9] / (s[10] - s[9]))
+    assert t1.time_frames == pytest.approx(2 - s[2] / (s[3] - s[2]))
 
 
 def test_glitches_and_missing_frames_tolerated():
