@@ -1025,6 +1025,19 @@ def _nb_pieces(v, Bo, lo, hi, cen_k, j0, w0, w1, usable, thr, hw, A, bp,
             for i in range(n_a):
                 if ok[i]:
                     n_ok += 1
+            if n_ok >= 12:
+                # swollen rows inside the piece (a speck on the film), against the median of
+                # the rows left
+                q = 0
+                for i in range(n_a):
+                    if ok[i]:
+                        vals[q] = var[i]
+                        q += 1
+                lim = 2.25 * np.median(vals[:n_ok]) + 0.05
+                for i in range(n_a):
+                    if ok[i] and var[i] > lim:
+                        ok[i] = False
+                        n_ok -= 1
         Ag = np.empty(n_ok)
         Bc = np.empty(n_ok)
         Wg = np.empty(n_ok)
@@ -1285,14 +1298,16 @@ def _fit_pieces(ridge, x0, y0, specs, band, app, centred=False, da=1.0, groups=N
 
 
 def _trim_swollen(ok: np.ndarray, var: np.ndarray) -> np.ndarray:
-    """Drop the rows at either end of a piece where the film looks swollen.
+    """Drop the rows of a piece where the film looks swollen.
 
     ``var`` is each row's profile variance (px^2). Leading and trailing rows (at most a third
     of the rows at each end) whose apparent width exceeds 1.5x the piece's median are not
     this film alone: a Plateau border swelling into the junction, or a pin's meniscus. The
     fixed junction-core exclusion is kept small (the curves are extrapolated across it, and
     films curved near their vertex make that extrapolation biased); this removes what is
-    wider than the film, wherever it ends.
+    wider than the film, wherever it ends. Then, with the median of the rows left, swollen
+    rows inside the piece go too: a dust speck on or beside the film (an audit: specks of
+    radius 2-4 px near a junction pulled the vertex by 2-3.5 px on rows marked ok).
     """
     idx = np.flatnonzero(ok)
     n = len(idx)
@@ -1308,12 +1323,14 @@ def _trim_swollen(ok: np.ndarray, var: np.ndarray) -> np.ndarray:
     hi = 0
     while hi < cap and big[n - 1 - hi]:
         hi += 1
-    if lo == 0 and hi == 0:
-        return ok
     out = ok.copy()
     out[idx[:lo]] = False
     if hi:
         out[idx[n - hi:]] = False
+    idx = idx[lo:n - hi]
+    if len(idx) >= 12:
+        v = var[idx]
+        out[idx[v > 2.25 * float(np.median(v)) + 0.05]] = False
     return out
 
 

@@ -258,14 +258,16 @@ def test_swollen_junction_is_trimmed(monkeypatch):
     assert np.max(np.abs(errors())) > 0.3
 
 
-def test_trim_swollen_ends_only():
+def test_trim_swollen_rows():
     var = np.full(30, 0.5)
     var[:3] = 3.0      # swollen at the vertex end
     var[-2:] = 2.0     # and at the far end
-    var[15] = 5.0      # an outlier inside is not trimmed here (the robust fit drops it)
+    var[14:17] = 5.0   # a run swollen inside (a dust speck on the film: several rows, which
+    var[20] = 1.0      # the fit's outlier rejection does not drop); a row within 1.5x width stays
     ok = np.ones(30, bool)
     got = de._trim_swollen(ok, var)
-    assert not got[:3].any() and not got[-2:].any() and got[3:28].all()
+    assert not got[:3].any() and not got[-2:].any() and not got[14:17].any()
+    assert got[3:14].all() and got[17:28].all()
     assert de._trim_swollen(ok[:8], var[:8]).all()  # too few rows: unchanged
 
 
