@@ -104,8 +104,9 @@ def crossing_time(t, y, level: float, *, smooth: bool = False) -> float:
     g0, g1 = float(f(t0)) - level, float(f(t1)) - level
     if not (g0 < 0 <= g1):  # (PCHIP keeps the samples: only a degenerate bracket lands here)
         return tc
-    return float(brentq(lambda x: float(f(x)) - level, t0, t1, xtol=1e-14 * max(1.0, t1),
-                        rtol=4 * np.finfo(float).eps))
+    # (relative tolerances: the times may be in any unit and offset)
+    return float(brentq(lambda x: float(f(x)) - level, t0, t1,
+                        xtol=1e-15 * max(abs(t0), abs(t1)), rtol=4 * np.finfo(float).eps))
 
 
 @dataclass(frozen=True)
