@@ -26,15 +26,50 @@ def _default_mode(path: Path, directory: bool) -> None:
         os.chmod(path, (0o777 if directory else 0o666) & ~_umask())
 
 
+def _file_prefix(path: Path) -> str:
+    """Start of the temporary files of :func:`atomic_path` for ``path``: its name, then the
+    writer's host and pid (``~`` separated: host names have dashes), so that a file left by a
+    killed run can be told from one being written."""
+    host = socket.gethostname().replace("~", "_")
+    return f".{path.name}.tmp~{host}~{os.getpid()}~"
+
+
+def sweep_stale_files(path: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files of :func:`atomic_path` for ``path`` whose writer, on this
+    host, is no longer running (a run killed by SIGKILL or a power cut); returns them. Those
+    of a live process or of another host are kept."""
+    path = Path(path)
+    host = socket.gethostname().replace("~", "_")
+    removed = []
+    try:
+        cands = [p for p in path.parent.glob(f".{path.name}.tmp~*~*~*") if p.is_file()]
+    except OSError:
+        return removed
+    for p in cands:
+        parts = p.name[len(path.name) + 2:].split("~")
+        try:
+            mine = parts[1] == host and not _alive(int(parts[2]))
+        except (IndexError, ValueError):
+            mine = False
+        if mine:
+            with contextlib.suppress(OSError):
+                p.unlink()
+                removed.append(p)
+                log.info("removed %s, left by an interrupted foamt1 run (pid %s)", p, parts[2])
+    return removed
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str = ""):
     """Yield a temporary path beside ``path``; on success it is renamed onto ``path``.
 
-    On an exception the temporary file is removed and ``path`` is left as it was.
+    On an exception the temporary file is removed and ``path`` is left as it was. Temporary
+    files for ``path`` that a killed run left are removed first (:func:`sweep_stale_files`).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix,
+    sweep_stale_files(path)
+    fd, tmp = tempfile.mkstemp(prefix=_file_prefix(path), suffix=suffix or path.suffix,
                                dir=path.parent)
     os.close(fd)
     try:

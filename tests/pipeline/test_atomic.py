@@ -54,3 +54,30 @@ def test_a_failed_write_leaves_nothing(tmp_path):
         (tmp / "a.csv").write_text("1")
         raise RuntimeError("boom")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_temporary_files_of_a_killed_run_are_removed_by_the_next_write(tmp_path):
+    """foamt1 extract killed by SIGKILL while writing l1.csv leaves its hidden temporary file;
+    the next write of l1.csv removes it when its writer (host and pid in the name) is gone,
+    and keeps those of a live process, of another host and of other files."""
+    from pipeline.atomic import write_text_atomic
+
+    host = socket.gethostname()
+    names = {"dead": f".l1.csv.tmp~{host}~{_dead_pid()}~abc.csv",
+             "live": f".l1.csv.tmp~{host}~{os.getpid()}~abd.csv",
+             "other_host": f".l1.csv.tmp~not-{host}~{_dead_pid()}~abe.csv",
+             "other_file": f".l2.csv.tmp~{host}~{_dead_pid()}~abf.csv",
+             "unnamed": ".l1.csv.k2j4x.csv"}  # (an older version's name: no writer to check)
+    for n in names.values():
+        (tmp_path / n).write_text("frame,l1\n1,")
+    write_text_atomic(tmp_path / "l1.csv", "frame,l1\n1,2\n")
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert names["dead"] not in left and (tmp_path / "l1.csv").read_text() == "frame,l1\n1,2\n"
+    for k in ("live", "other_host", "other_file", "unnamed"):
+        assert names[k] in left
+    # what this process writes carries its own host and pid, and nothing stays behind
+    assert len(left) == 5
+    from pipeline.atomic import atomic_path
+
+    with atomic_path(tmp_path / "l1.csv") as tmp:
+        assert tmp.name.startswith(f".l1.csv.tmp~{host.replace('~', '_')}~{os.getpid()}~")
