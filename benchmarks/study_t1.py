@@ -47,8 +47,9 @@ def estimates(f, ph, s, tc):
     interp = k - s[k] / (s[k + 1] - s[k]) if s[k + 1] > s[k] else k + 1.0
     rate = s[k] - s[k - 1]
     two = k - s[k] / rate if rate > 0 else interp
-    clip = (lambda x: float(np.clip(x, k, k + 1)))
-    return clip(interp), clip(two), find_t1(f, ph, s).time_frames
+    lo, hi = k, k + 1
+    return (float(np.clip(interp, lo, hi)), float(np.clip(two, lo, hi)),
+            find_t1(f, ph, s).time_frames)
 
 
 def main(argv) -> int:
