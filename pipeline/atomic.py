@@ -26,12 +26,17 @@ def _default_mode(path: Path, directory: bool) -> None:
         os.chmod(path, (0o777 if directory else 0o666) & ~_umask())
 
 
+def _name_host() -> str:
+    """This host's name as it stands in a temporary file's name (``~`` separates the fields
+    there: host names have dashes)."""
+    return socket.gethostname().replace("~", "_")
+
+
 def _file_prefix(path: Path) -> str:
     """Start of the temporary files of :func:`atomic_path` for ``path``: its name, then the
-    writer's host and pid (``~`` separated: host names have dashes), so that a file left by a
-    killed run can be told from one being written."""
-    host = socket.gethostname().replace("~", "_")
-    return f".{path.name}.tmp~{host}~{os.getpid()}~"
+    writer's host and pid, so that a file left by a killed run can be told from one being
+    written."""
+    return f".{path.name}.tmp~{_name_host()}~{os.getpid()}~"
 
 
 def sweep_stale_files(path: str | os.PathLike) -> list[Path]:
@@ -39,7 +44,7 @@ def sweep_stale_files(path: str | os.PathLike) -> list[Path]:
     host, is no longer running (a run killed by SIGKILL or a power cut); returns them. Those
     of a live process or of another host are kept."""
     path = Path(path)
-    host = socket.gethostname().replace("~", "_")
+    host = _name_host()
     removed = []
     try:
         cands = [p for p in path.parent.glob(f".{path.name}.tmp~*~*~*") if p.is_file()]
