@@ -1,0 +1,91 @@
+"""The compiled kernels' cache follows changes of the kernels they call in other modules."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from pipeline import compiled
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _write(path: Path, text: str) -> None:
+    path.write_text(textwrap.dedent(text))
+
+
+def test_hash_covers_kernel_modules_only(tmp_path):
+    for p in (ROOT / "pipeline").glob("*.py"):
+        shutil.copy(p, tmp_path / p.name)
+    h0 = compiled.kernel_sources_hash(tmp_path)
+    assert h0 == compiled.kernel_sources_hash(ROOT / "pipeline")
+    # a module without kernels: same stamp
+    with open(tmp_path / "report.py", "a") as f:
+        f.write("\n# an edit\n")
+    assert compiled.kernel_sources_hash(tmp_path) == h0
+    # a module whose kernels others call (tracked.py calls detect.py's): a new stamp
+    with open(tmp_path / "detect.py", "a") as f:
+        f.write("\n# an edit\n")
+    h1 = compiled.kernel_sources_hash(tmp_path)
+    assert h1 != h0
+    with open(tmp_path / "compiled.py", "a") as f:
+        f.write("\n# an edit\n")
+    assert compiled.kernel_sources_hash(tmp_path) not in (h0, h1)
+
+
+@pytest.mark.skipif(not compiled.AVAILABLE, reason="numba not installed")
+def test_package_kernels_carry_the_stamp():
+    from pipeline import tracked
+
+    assert compiled.STAMPED_CACHE
+    stamp = tracked._nb_back._cache._cache_file._source_stamp
+    assert stamp[1] == compiled.kernel_sources_hash()
+
+
+@pytest.mark.skipif(not compiled.AVAILABLE, reason="numba not installed")
+def test_callee_change_in_another_file_recompiles_the_caller(tmp_path):
+    """numba alone keeps the caller's cached code when only the callee's file changes (its
+    documented limitation); with the stamp, the second run must see the new callee."""
+    pkg = tmp_path / "kpkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    shutil.copy(ROOT / "pipeline" / "compiled.py", pkg / "compiled.py")
+    _write(pkg / "callee.py", """
+        from .compiled import njit
+
+        @njit
+        def g(x):
+            return x + 1
+        """)
+    _write(pkg / "caller.py", """
+        from .compiled import njit
+        from .callee import g
+
+        @njit
+        def f(x):
+            return g(x) * 10
+        """)
+    run = [sys.executable, "-c", "import kpkg.caller as c; print(c.f(1))"]
+    first = subprocess.run(run, cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert first.stdout.strip() == "20"
+    assert list((pkg / "__pycache__").glob("caller.f-*.nbi")), "the caller was not cached"
+    _write(pkg / "callee.py", """
+        from .compiled import njit
+
+        @njit
+        def g(x):
+            return x + 2
+        """)
+    second = subprocess.run(run, cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert second.stdout.strip() == "30", second.stdout + second.stderr
+    # and unchanged sources load from the cache again
+    third = subprocess.run(
+        [sys.executable, "-c", "import kpkg.caller as c; c.f(1); "
+         "print(sum(c.f.stats.cache_hits.values()))"],
+        cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert third.stdout.strip() == "1"
