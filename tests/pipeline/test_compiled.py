@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -48,9 +49,16 @@ def test_package_kernels_carry_the_stamp():
 
 
 @pytest.mark.skipif(not compiled.AVAILABLE, reason="numba not installed")
-def test_callee_change_in_another_file_recompiles_the_caller(tmp_path):
+@pytest.mark.parametrize("cache_dir", [False, True], ids=["in-tree", "NUMBA_CACHE_DIR"])
+def test_callee_change_in_another_file_recompiles_the_caller(tmp_path, cache_dir):
     """numba alone keeps the caller's cached code when only the callee's file changes (its
-    documented limitation); with the stamp, the second run must see the new callee."""
+    documented limitation); with the stamp, the second run must see the new callee. Both
+    where numba caches: beside the sources, and in a directory the user names."""
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    where = tmp_path / "kpkg" / "__pycache__"
+    if cache_dir:
+        env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba-cache")
+        where = tmp_path / "numba-cache"
     pkg = tmp_path / "kpkg"
     pkg.mkdir()
     (pkg / "__init__.py").write_text("")
@@ -71,9 +79,10 @@ def test_callee_change_in_another_file_recompiles_the_caller(tmp_path):
             return g(x) * 10
         """)
     run = [sys.executable, "-c", "import kpkg.caller as c; print(c.f(1))"]
-    first = subprocess.run(run, cwd=tmp_path, capture_output=True, text=True, check=True)
+    first = subprocess.run(run, cwd=tmp_path, env=env, capture_output=True, text=True,
+                           check=True)
     assert first.stdout.strip() == "20"
-    assert list((pkg / "__pycache__").glob("caller.f-*.nbi")), "the caller was not cached"
+    assert list(where.rglob("caller.f-*.nbi")), "the caller was not cached"
     _write(pkg / "callee.py", """
         from .compiled import njit
 
@@ -81,11 +90,12 @@ def test_callee_change_in_another_file_recompiles_the_caller(tmp_path):
         def g(x):
             return x + 2
         """)
-    second = subprocess.run(run, cwd=tmp_path, capture_output=True, text=True, check=True)
+    second = subprocess.run(run, cwd=tmp_path, env=env, capture_output=True, text=True,
+                            check=True)
     assert second.stdout.strip() == "30", second.stdout + second.stderr
     # and unchanged sources load from the cache again
     third = subprocess.run(
         [sys.executable, "-c", "import kpkg.caller as c; c.f(1); "
          "print(sum(c.f.stats.cache_hits.values()))"],
-        cwd=tmp_path, capture_output=True, text=True, check=True)
+        cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
     assert third.stdout.strip() == "1"
