@@ -65,6 +65,23 @@ def _terminate_as_interrupt():
     return lambda: signal.signal(signal.SIGTERM, old)
 
 
+#: the commands that extract l1 from videos (they run the compiled detector)
+_EXTRACTING = ("extract", "run", "table1", "demo")
+
+
+def _note_first_compile(command: str) -> None:
+    """Say so before a run that will compile the detector's kernels (~30 s of silence
+    otherwise, the first time after installing or updating foamt1)."""
+    if command not in _EXTRACTING:
+        return
+    from . import compiled
+
+    if not compiled.kernels_cached():
+        print("foamt1: compiling the detector's kernels for this version of foamt1 (once, "
+              "about 30 s on 2 cores; later runs load them in about 1 s) ...",
+              file=sys.stderr, flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -75,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     restore = _terminate_as_interrupt()
     try:
+        _note_first_compile(args.command)
         return int(args._module.run(args) or 0)
     except InputError as exc:
         print(f"foamt1 {args.command}: error: {exc}", file=sys.stderr)

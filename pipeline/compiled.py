@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import sys
 from pathlib import Path
 
 try:
@@ -113,6 +114,41 @@ def _install_locator() -> bool:
 #: whether kernel caches are stamped with :func:`kernel_sources_hash` (False: numba's own
 #: stamps, a numba whose cache machinery is laid out differently)
 STAMPED_CACHE = _install_locator() if numba is not None else False
+
+
+def _markers() -> list[Path]:
+    """Where a successful extraction records that this version's kernels are cached: beside
+    numba's in-tree cache, else (a read-only install) in the user's cache folder."""
+    name = (f"foamt1-kernels-{_package_stamp()[:16]}-py{sys.version_info[0]}"
+            f"{sys.version_info[1]}-numba{getattr(numba, '__version__', 'none')}.ok")
+    out = [_PACKAGE / "__pycache__" / name]
+    try:
+        out.append(Path.home() / ".cache" / "foamt1" / name)
+    except (RuntimeError, KeyError, OSError):  # no home folder: the first place only
+        pass
+    return out
+
+
+def kernels_cached() -> bool:
+    """Whether an extraction has already run with this version's kernels (so numba loads
+    them instead of compiling, ~30 s); True without numba."""
+    if numba is None:
+        return True
+    return any(p.exists() for p in _markers())
+
+
+def mark_kernels_cached() -> None:
+    """Record that this version's kernels are compiled and cached (see :func:`kernels_cached`;
+    a folder that cannot be written is skipped)."""
+    if numba is None or kernels_cached():
+        return
+    for p in _markers():
+        try:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            p.touch()
+            return
+        except OSError:
+            continue
 
 
 def njit(fn):

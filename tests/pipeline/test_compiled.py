@@ -9,6 +9,7 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from pipeline import compiled
@@ -99,3 +100,27 @@ def test_callee_change_in_another_file_recompiles_the_caller(tmp_path, cache_dir
          "print(sum(c.f.stats.cache_hits.values()))"],
         cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
     assert third.stdout.strip() == "1"
+
+
+def test_first_compile_note(tmp_path, monkeypatch, capsys):
+    """The extracting commands say so before the kernels are compiled, and a successful
+    extraction records that they are cached (so the note is printed once per version)."""
+    from pipeline import synthetic as sy
+    from pipeline.cli import main
+
+    marker = tmp_path / "cache" / "k.ok"
+    monkeypatch.setattr(compiled, "_markers", lambda: [tmp_path / "ro" / "x" / "k.ok", marker])
+    (tmp_path / "ro").write_text("a file, not a folder: the first place cannot be written")
+    fps = 400.0
+    video = tmp_path / "synthetic.avi"
+    sy.render_experiment(sy.demo_shapes(tau_s=0.02), (np.arange(8) + 0.5) / fps, path=video,
+                         fps=fps, width_px=320, pre_t1_s=3 / fps)
+    if not compiled.AVAILABLE:
+        assert compiled.kernels_cached()
+        return
+    assert not compiled.kernels_cached()
+    assert main(["extract", str(video), "-o", str(tmp_path / "a.csv"), "--no-progress"]) == 0
+    assert "compiling the detector's kernels" in capsys.readouterr().err
+    assert marker.exists() and compiled.kernels_cached()
+    assert main(["extract", str(video), "-o", str(tmp_path / "b.csv"), "--no-progress"]) == 0
+    assert "compiling" not in capsys.readouterr().err
