@@ -16,9 +16,12 @@ code from ``__pycache__``. Measured in a working tree whose ``detect.py`` had ch
 its caches were written: the 40-dust-speck audit video read RMS 0.87 px with 17 rows more
 than 1.5 px off, instead of the 0.48 px and 4 rows of a fresh clone. Here every kernel's
 cache stamp is its own file's (numba's) together with a hash of all the package's modules
-that define kernels (:func:`kernel_sources_hash`), so that a change to any of them
-recompiles them all, once (28 s for the extraction's kernels on the 2-core
-development machine; then 1 s to load them in a new process).
+that define kernels (:func:`kernel_sources_hash`: the modules of this folder that import
+``from .compiled``; a test checks that every cached kernel is in one), so that a change to
+any of them recompiles them all, once (28 s for the extraction's kernels on the 2-core
+development machine; then 1 s to load them in a new process). With numba's
+``NUMBA_CACHE_LOCATOR_CLASSES`` set (numba >= 0.68) numba's own stamps apply
+(:data:`STAMPED_CACHE` is False).
 """
 
 from __future__ import annotations
@@ -46,7 +49,12 @@ def kernel_sources_hash(folder: Path | str = _PACKAGE) -> str:
     (the modules whose functions are compiled), by file name and content."""
     h = hashlib.sha256()
     for p in sorted(Path(folder).glob("*.py")):
-        data = p.read_bytes()
+        if p.name.startswith(".") or not p.is_file():  # editor lock files (.#detect.py)
+            continue
+        try:
+            data = p.read_bytes()
+        except OSError:  # vanished or unreadable: not importable either
+            continue
         if p.name == "compiled.py" or _KERNEL_MARK in data:
             h.update(p.name.encode() + b"\0" + hashlib.sha256(data).digest())
     return h.hexdigest()
@@ -63,13 +71,16 @@ def _install_locator() -> bool:
         from numba.core import caching
     except ImportError:  # pragma: no cover - a numba without this module: its own stamps
         return False
-    # (numba 0.59-0.68: CacheImpl and _CacheLocator; the other spellings for other releases)
+    # (numba 0.59-0.68 name them CacheImpl and _CacheLocator; the other spellings are
+    # guesses at other releases, which otherwise keep numba's own stamps)
     impl = getattr(caching, "CacheImpl", None) or getattr(caching, "_CacheImpl", None)
     classes = getattr(impl, "_locator_classes", None)
     base_cls = (getattr(caching, "CacheLocator", None)
                 or getattr(caching, "_CacheLocator", None))
     if not isinstance(classes, list) or base_cls is None:  # pragma: no cover - another layout
         return False
+    if getattr(getattr(numba, "config", None), "CACHE_LOCATOR_CLASSES", ""):
+        return False  # (numba >= 0.68: the user's list replaces numba's, and so this one)
 
     class _KernelLocator(base_cls):
         """The locator numba would choose for a kernel of this package, with a source stamp
@@ -91,8 +102,17 @@ def _install_locator() -> bool:
                     continue
                 base = other.from_function(py_func, py_file)
                 if base is not None:
-                    return cls(base)
+                    try:
+                        return cls(base)
+                    except TypeError:  # a numba whose locator API grew: its own stamps
+                        return base
             return None
+
+        def __getattr__(self, name):  # anything else a numba release asks a locator for
+            base = self.__dict__.get("_base")
+            if base is None:
+                raise AttributeError(name)
+            return getattr(base, name)
 
         def ensure_cache_path(self):
             return self._base.ensure_cache_path()
@@ -106,13 +126,15 @@ def _install_locator() -> bool:
         def get_source_stamp(self):
             return (self._base.get_source_stamp(), _package_stamp())
 
-    if not any(getattr(c, "__name__", "") == "_KernelLocator" for c in classes):
+    _KernelLocator.package = _PACKAGE
+    if not any(getattr(c, "package", None) == _PACKAGE for c in classes):
         classes.insert(0, _KernelLocator)
     return True
 
 
 #: whether kernel caches are stamped with :func:`kernel_sources_hash` (False: numba's own
-#: stamps, a numba whose cache machinery is laid out differently)
+#: stamps, with a numba whose cache machinery is laid out differently, or with
+#: ``NUMBA_CACHE_LOCATOR_CLASSES`` set)
 STAMPED_CACHE = _install_locator() if numba is not None else False
 
 

@@ -22,7 +22,7 @@ def _write(path: Path, text: str) -> None:
 
 
 def test_hash_covers_kernel_modules_only(tmp_path):
-    for p in (ROOT / "pipeline").glob("*.py"):
+    for p in (ROOT / "pipeline").glob("[!.]*.py"):
         shutil.copy(p, tmp_path / p.name)
     h0 = compiled.kernel_sources_hash(tmp_path)
     assert h0 == compiled.kernel_sources_hash(ROOT / "pipeline")
@@ -40,16 +40,49 @@ def test_hash_covers_kernel_modules_only(tmp_path):
     assert compiled.kernel_sources_hash(tmp_path) not in (h0, h1)
 
 
-@pytest.mark.skipif(not compiled.AVAILABLE, reason="numba not installed")
-def test_package_kernels_carry_the_stamp():
-    from pipeline import tracked
+def _jit():
+    if not compiled.AVAILABLE:
+        return False
+    import numba
+
+    return not numba.config.DISABLE_JIT
+
+
+needs_jit = pytest.mark.skipif(not _jit(), reason="no numba JIT")
+
+
+def test_hash_skips_editor_lock_files(tmp_path):
+    shutil.copy(ROOT / "pipeline" / "compiled.py", tmp_path / "compiled.py")
+    h0 = compiled.kernel_sources_hash(tmp_path)
+    (tmp_path / ".#detect.py").symlink_to(tmp_path / "gone")  # Emacs's lock file: dangling
+    assert compiled.kernel_sources_hash(tmp_path) == h0
+
+
+@needs_jit
+def test_every_cached_kernel_carries_the_stamp():
+    """Every compiled kernel of the package is in a module the hash covers, and its cache
+    carries the hash (a kernel module the text mark missed would fail here)."""
+    import importlib
+
+    from numba.core.dispatcher import Dispatcher
 
     assert compiled.STAMPED_CACHE
-    stamp = tracked._nb_back._cache._cache_file._source_stamp
-    assert stamp[1] == compiled.kernel_sources_hash()
+    want = compiled.kernel_sources_hash()
+    n = 0
+    for name in ("detect", "tracked", "calibrate", "synthetic"):
+        mod = importlib.import_module(f"pipeline.{name}")
+        for v in vars(mod).values():
+            if isinstance(v, Dispatcher) and v.py_func.__module__ == mod.__name__:
+                assert compiled._KERNEL_MARK in Path(mod.__file__).read_bytes()
+                assert v._cache._cache_file._source_stamp[1] == want, (name, v)
+                n += 1
+    assert n >= 20
+    for p in (ROOT / "pipeline").glob("[!.]*.py"):  # no kernel module left out
+        if p.name != "compiled.py" and "@_njit" in p.read_text():
+            assert compiled._KERNEL_MARK in p.read_bytes(), p.name
 
 
-@pytest.mark.skipif(not compiled.AVAILABLE, reason="numba not installed")
+@needs_jit
 @pytest.mark.parametrize("cache_dir", [False, True], ids=["in-tree", "NUMBA_CACHE_DIR"])
 def test_callee_change_in_another_file_recompiles_the_caller(tmp_path, cache_dir):
     """numba alone keeps the caller's cached code when only the callee's file changes (its
