@@ -9,6 +9,14 @@ scale), used as fit weights with ``weights="errors"`` when every value is positi
 ``frame``, ``flags``. Anything else is ignored; a table without ``t_s`` or a length column is an
 :class:`~pipeline.errors.InputError` that lists the columns found.
 
+Other units and names (converted to SI here, by :data:`TIME_UNITS` and :data:`LENGTH_UNITS`,
+and nowhere else): a table without ``t_s`` may have one ``t_ms`` or ``t_us`` column, and one
+without a length column one ``l1_cm``, ``l1_mm`` or ``l1_um`` (with ``l1_err_<same unit>``).
+Any other column is named with ``time_column`` / ``length_column`` (``foamt1 run
+--time-column "Time (ms):ms" --length-column "L1 (mm):mm"``): ``NAME`` or ``NAME:UNIT``, the
+unit one of :data:`TIME_UNITS` (default s) or of :data:`LENGTH_UNITS`, ``px`` or ``norm``
+(default m).
+
 Missing-data policy (stated, counted)
 -------------------------------------
 * rows whose time or length is empty/NaN are **skipped and counted** (``L1Input.n_nan``);
@@ -43,6 +51,10 @@ import numpy as np
 from .errors import InputError, QualityWarning
 
 LENGTH_COLUMNS = ("l1_m", "l1_px", "l1_norm")
+#: units of a CSV's time column -> seconds
+TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
+#: units of a CSV's length column -> metres (``px`` and ``norm`` are kept as they are)
+LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6}
 VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".wmv", ".tif",
                   ".tiff")
 SIDECAR_KEYS = ("px_per_m", "d1_m", "d2_m", "w", "fps", "t1_frame")
@@ -124,13 +136,15 @@ def validate_l1_table(df, *, where: str = "table", px_per_m: float | None = None
         meta["synthetic"] = True
     if "t_s" not in cols:
         raise InputError(f"column 't_s' missing; columns found: {cols}", where,
-                         "the header must include t_s and one of l1_m, l1_px (+ scale), "
-                         "l1_norm")
+                         "the header must include t_s (or t_ms, t_us) and one of l1_m, l1_px "
+                         "(+ scale), l1_norm; other names: foamt1 run --time-column NAME:UNIT "
+                         "--length-column NAME:UNIT")
     length = next((c for c in LENGTH_COLUMNS if c in cols), None)
     if length is None:
         raise InputError(f"no length column; columns found: {cols}", where,
-                         "add one of l1_m (metres), l1_px (pixels, with --px-per-m or a "
-                         "sidecar) or l1_norm (l1 / final length)")
+                         "add one of l1_m (metres; or l1_cm, l1_mm, l1_um), l1_px (pixels, "
+                         "with --px-per-m or a sidecar) or l1_norm (l1 / final length), or "
+                         "name it: foamt1 run --length-column NAME:UNIT")
     if length == "l1_px":
         scale = px_per_m if px_per_m is not None else meta.get("px_per_m")
         if scale is None or not (math.isfinite(float(scale)) and float(scale) > 0):
@@ -230,8 +244,78 @@ def validate_l1_table(df, *, where: str = "table", px_per_m: float | None = None
                    n_not_ok=n_not_ok, notes=tuple(notes))
 
 
+def _column_spec(spec: str, units, extra=(), default: str = "") -> tuple[str, str]:
+    """``"NAME"`` or ``"NAME:UNIT"`` -> (name, unit); a suffix that is no unit stays in the
+    name (a column may hold a colon)."""
+    name, sep, unit = str(spec).rpartition(":")
+    if sep and unit.strip() in (*units, *extra):
+        return name.strip(), unit.strip()
+    return str(spec).strip(), default
+
+
+def map_columns(df, where: str, time_column: str | None = None,
+                length_column: str | None = None):
+    """Rename a table's time and length columns to the reader's names (``t_s``; ``l1_m``,
+    ``l1_px`` or ``l1_norm``; ``l1_err_m``) and return ``(df, time factor, length factor,
+    notes)``: the factors take the values to s and m (:data:`TIME_UNITS`,
+    :data:`LENGTH_UNITS`; 1 for px and norm). See the module docstring."""
+    cols = list(df.columns)
+    ren: dict[str, tuple[str, str]] = {}  # column -> (reader's name, unit read)
+    drop: list[str] = []
+    tf = lf = 1.0
+    if time_column is not None:
+        name, unit = _column_spec(time_column, TIME_UNITS, default="s")
+        if name not in cols:
+            raise InputError(f"time column {name!r} not found; columns found: {cols}", where,
+                             "give the column's name as in the header (NAME or NAME:UNIT, "
+                             f"units {', '.join(TIME_UNITS)})")
+        tf = TIME_UNITS[unit]
+        if name != "t_s" or unit != "s":
+            ren[name] = ("t_s", unit)
+            drop += [c for c in cols if c == "t_s" and c != name]
+    elif "t_s" not in cols:
+        found = [c for c in (f"t_{u}" for u in TIME_UNITS) if c in cols]
+        if len(found) > 1:
+            raise InputError(f"several time columns ({', '.join(found)}) and no t_s", where,
+                             "keep one, or choose with --time-column NAME:UNIT")
+        if found:
+            ren[found[0]] = ("t_s", found[0][2:])
+            tf = TIME_UNITS[found[0][2:]]
+    if length_column is not None:
+        name, unit = _column_spec(length_column, LENGTH_UNITS, ("px", "norm"), default="m")
+        if name not in cols:
+            raise InputError(f"length column {name!r} not found; columns found: {cols}",
+                             where, "give the column's name as in the header (NAME or "
+                             f"NAME:UNIT, units {', '.join(LENGTH_UNITS)}, px, norm)")
+        target = {"px": "l1_px", "norm": "l1_norm"}.get(unit, "l1_m")
+        lf = LENGTH_UNITS.get(unit, 1.0)
+        # the chosen column only; error columns only with a standard column as it is (an
+        # l1_err_m beside lengths in mm would be read in the wrong unit)
+        drop += [c for c in cols if c != name and c in LENGTH_COLUMNS]
+        if name != target or lf != 1.0:
+            ren[name] = (target, unit)
+            drop += [c for c in cols if c != name and c in ("l1_err_m", "l1_err_px")]
+    elif not any(c in cols for c in LENGTH_COLUMNS):
+        found = [u for u in LENGTH_UNITS if u != "m" and f"l1_{u}" in cols]
+        if len(found) > 1:
+            raise InputError(f"several length columns ({', '.join('l1_' + u for u in found)})",
+                             where, "keep one, or choose with --length-column NAME:UNIT")
+        if found:
+            u = found[0]
+            ren[f"l1_{u}"] = ("l1_m", u)
+            lf = LENGTH_UNITS[u]
+            if f"l1_err_{u}" in cols:
+                ren[f"l1_err_{u}"] = ("l1_err_m", u)
+    notes = [f"column {a!r} read as {b} (from {u})" for a, (b, u) in ren.items()]
+    if ren or drop:
+        df = df.drop(columns=[c for c in drop if c not in ren])
+        df = df.rename(columns={a: b for a, (b, _) in ren.items()})
+    return df, tf, lf, notes
+
+
 def read_l1_csv(path: str | os.PathLike, *, px_per_m: float | None = None,
-                min_points: int = 10) -> L1Input:
+                min_points: int = 10, time_column: str | None = None,
+                length_column: str | None = None) -> L1Input:
     """Read and validate an l1(t) CSV (and its sidecar, if any).
 
     Parameters
@@ -242,6 +326,9 @@ def read_l1_csv(path: str | os.PathLike, *, px_per_m: float | None = None,
         Scale for an ``l1_px`` column, pixels per metre (overrides the sidecar).
     min_points : int
         Minimum number of valid rows after the T1.
+    time_column, length_column : str, optional
+        ``"NAME"`` or ``"NAME:UNIT"`` of the time and length columns when they are not
+        ``t_s`` and ``l1_m`` / ``l1_px`` / ``l1_norm`` (see the module docstring).
 
     Returns
     -------
@@ -284,8 +371,19 @@ def read_l1_csv(path: str | os.PathLike, *, px_per_m: float | None = None,
                 df[c] = df[c].str.replace(",", ".", regex=False)
     side = find_sidecar(p)
     meta = read_sidecar(side) if side is not None else {}
+    df, tf, lf, mapped = map_columns(df, str(p), time_column, length_column)
     got = validate_l1_table(df, where=str(p), px_per_m=px_per_m, min_points=min_points,
                             meta=meta)
+    if tf != 1.0 or lf != 1.0:
+        # (the checks are scale-free: times and lengths converted after them)
+        tab = got.table.copy()
+        tab["t_s"] = tab["t_s"] * tf
+        for c in ("l1_m", "l1_err_m"):
+            if c in tab and got.unit == "m":
+                tab[c] = tab[c] * lf
+        got = replace(got, table=tab)
+    if mapped:
+        got = replace(got, notes=(*mapped, *got.notes))
     if sep != "," or decimal_comma:
         how = {";": "semicolon", "\t": "tab"}.get(sep, repr(sep)) + "-separated"
         note = f"read as a {how} table" + (" with decimal commas" if decimal_comma else "")
@@ -355,7 +453,8 @@ class LoadedInput(NamedTuple):
 def load_input(path: str | os.PathLike, *, workdir: str | os.PathLike,
                fps: float | None = None, d1_m: float | None = None,
                px_per_m: float | None = None, t1_frame: int | None = None,
-               progress: bool = True) -> LoadedInput:
+               progress: bool = True, time_column: str | None = None,
+               length_column: str | None = None) -> LoadedInput:
     """Load one input of ``foamt1 run``: a CSV, or a video / folder of frames (stage one runs).
 
     Parameters
@@ -374,6 +473,9 @@ def load_input(path: str | os.PathLike, *, workdir: str | os.PathLike,
         Manual T1 frame for stage one.
     progress : bool
         tqdm bar during extraction.
+    time_column, length_column : str, optional
+        CSV input: ``"NAME"`` or ``"NAME:UNIT"`` of other time and length columns
+        (:func:`read_l1_csv`).
 
     Raises
     ------
@@ -386,7 +488,8 @@ def load_input(path: str | os.PathLike, *, workdir: str | os.PathLike,
     if p.suffix.lower() == ".csv":
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", QualityWarning)  # kept in notes instead
-            inp = read_l1_csv(p, px_per_m=px_per_m)
+            inp = read_l1_csv(p, px_per_m=px_per_m, time_column=time_column,
+                              length_column=length_column)
         return LoadedInput(inp.table, inp.meta, None, tuple(inp.notes), None)
     if p.is_dir() or p.suffix.lower() in VIDEO_SUFFIXES:
         if not p.exists():

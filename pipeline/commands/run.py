@@ -36,7 +36,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "optional: l1_err_m (m, for --weights errors), ok (rows with false are skipped),\n"
         "flags. Commas, semicolons or tabs separate columns (decimal commas with the last\n"
         "two). A sidecar <name>.json (as foamt1 extract writes) may give px_per_m, d1_m,\n"
-        "d2_m, w, fps; otherwise give --d2 or --w. Empty lengths before the T1 are normal.")
+        "d2_m, w, fps; otherwise give --d2 or --w. Empty lengths before the T1 are normal.\n"
+        "Other units: t_ms or t_us, l1_cm, l1_mm or l1_um (+ l1_err_<unit>) are converted;\n"
+        "other names: --time-column 'Time (ms):ms' --length-column 'L1 (mm):mm'.")
     parser.add_argument("inputs", nargs="+", metavar="INPUT",
                         help="CSV of l1(t), video file or folder of frames")
     parser.add_argument("--gamma-eq", dest="gamma_eq", type=float, required=True,
@@ -56,6 +58,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "the video starts after the T1)")
     parser.add_argument("--px-per-m", dest="px_per_m", type=float, default=None,
                         help="scale for an l1_px column, pixels per metre")
+    parser.add_argument("--time-column", dest="time_column", default=None, metavar="NAME[:UNIT]",
+                        help="CSV input: the time column (s from the T1) if not t_s / t_ms / "
+                        "t_us; UNIT s (default), ms or us")
+    parser.add_argument("--length-column", dest="length_column", default=None,
+                        metavar="NAME[:UNIT]",
+                        help="CSV input: the l1 column if not l1_m / l1_px / l1_norm / "
+                        "l1_mm ...; UNIT m (default), cm, mm, um, px (with --px-per-m) or "
+                        "norm")
     parser.add_argument("--criterion", type=float, default=0.99,
                         help="p of the p-criterion (0.99 SDS, 0.85 BLG; default 0.99)")
     parser.add_argument("--model", default="vfst", help="vfst (default), vf, st or ds")
@@ -122,7 +132,9 @@ def _load(path, args, workdir):
     from ..inputs import load_input
 
     got = load_input(path, workdir=workdir, fps=args.fps, d1_m=args.d1,
-                     px_per_m=args.px_per_m, t1_frame=args.t1_frame)
+                     px_per_m=args.px_per_m, t1_frame=args.t1_frame,
+                     time_column=getattr(args, "time_column", None),
+                     length_column=getattr(args, "length_column", None))
     return got.table, got.meta, got.overlay, list(got.notes)
 
 

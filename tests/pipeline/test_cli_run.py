@@ -280,3 +280,21 @@ def test_an_input_given_twice_is_fitted_once_and_copies_are_refused_for_global(t
     err = capsys.readouterr().err
     assert rc != 0 and "same data" in err and "copy_of_a.csv" in err and "a.csv" in err
     assert not (tmp_path / "out2").exists()
+
+
+def test_csv_in_other_units_and_names(tmp_path):
+    """The same data in ms and mm under another lab's column names, named on the command
+    line, gives the same fit as the SI table."""
+    src = _csv(tmp_path / "si.csv")
+    df = pd.read_csv(src)
+    lab = tmp_path / "lab.csv"
+    pd.DataFrame({"Time (ms)": df.t_s * 1e3, "L1 (mm)": df.l1_m * 1e3}).to_csv(lab, index=False)
+    args = ["--gamma-eq", "0.038", "--d2", "0.072", "--model", "ds", "--region-n", "5",
+            "--no-conf", "--closure", "0", "--cache-dir", "none"]
+    assert main(["run", str(src), *args, "-o", str(tmp_path / "a")]) == 0
+    assert main(["run", str(lab), *args, "--time-column", "Time (ms):ms", "--length-column",
+                 "L1 (mm):mm", "-o", str(tmp_path / "b")]) == 0
+    a, b = (json.loads((tmp_path / d / "params.json").read_text()) for d in "ab")
+    assert a["success"] and b["success"] and a["ndata"] == b["ndata"]
+    for k in ("E_hat", "T_lambda_s"):
+        assert b[k]["value"] == pytest.approx(a[k]["value"], rel=1e-6), k

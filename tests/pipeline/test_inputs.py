@@ -184,3 +184,46 @@ def test_latin1_binary_and_report_folder_inputs(tmp_path):
     (rep / "report.md").write_text("# foamt1: x")
     with pytest.raises(InputError, match="report folder"):
         load_input(rep, workdir=tmp_path)
+
+
+def test_other_units_and_column_names(tmp_path):
+    """t_ms / l1_mm columns, and any names with --time-column / --length-column NAME:UNIT,
+    read as the same SI table as t_s / l1_m (the conversions exact to round-off)."""
+    t, l1 = _curve()
+    ref = read_l1_csv(_write(tmp_path, pd.DataFrame({"t_s": t, "l1_m": l1}), "si.csv")).table
+    # unit-suffixed columns, found without options
+    got = read_l1_csv(_write(tmp_path, pd.DataFrame(
+        {"t_ms": t * 1e3, "l1_mm": l1 * 1e3, "l1_err_mm": np.full_like(l1, 0.02)}),
+        "mm.csv"))
+    np.testing.assert_allclose(got.table.t_s, ref.t_s, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(got.table.l1_m, ref.l1_m, rtol=1e-12)
+    np.testing.assert_allclose(got.table.l1_err_m, 2e-5, rtol=1e-12)
+    assert any("'t_ms' read as t_s" in n for n in got.notes)
+    # free names with units; another lab's extra columns are left alone
+    other = pd.DataFrame({"Time (ms)": t * 1e3, "L1 [um]": l1 * 1e6, "l1_m": l1 * 7.0,
+                          "l1_err_m": 1.0})
+    p = _write(tmp_path, other, "lab.csv")
+    got = read_l1_csv(p, time_column="Time (ms):ms", length_column="L1 [um]:um")
+    np.testing.assert_allclose(got.table.t_s, ref.t_s, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(got.table.l1_m, ref.l1_m, rtol=1e-12)
+    assert "l1_err_m" not in got.table  # (an error column in another unit is not guessed)
+    # pixels and normalised lengths by name
+    px = pd.DataFrame({"time": t, "len": l1 * 5000.0, "l1_m": l1 * 3.0})
+    p = _write(tmp_path, px, "px.csv")
+    got = read_l1_csv(p, px_per_m=5000.0, time_column="time", length_column="len:px")
+    np.testing.assert_allclose(got.table.l1_m, ref.l1_m, rtol=1e-12)
+    got = load_input(p, workdir=tmp_path, time_column="time:s", length_column="l1_m:mm")
+    np.testing.assert_allclose(got.table.l1_m, ref.l1_m * 3e-3, rtol=1e-12)
+
+
+@pytest.mark.parametrize("df, kw, match", [
+    ({"t_ms": [0.0], "t_us": [0.0], "l1_m": [1.0]}, {}, "several time columns"),
+    ({"t_s": [0.0], "l1_mm": [1.0], "l1_cm": [1.0]}, {}, "several length columns"),
+    ({"t_s": [0.0], "l1_m": [1.0]}, {"time_column": "Time"}, "time column 'Time' not found"),
+    ({"t_s": [0.0], "L": [1.0]}, {"length_column": "L:inch"},
+     "length column 'L:inch' not found"),
+    ({"T": [0.0], "L": [1.0]}, {}, "t_s.*missing.*--time-column"),
+])
+def test_column_choice_errors(tmp_path, df, kw, match):
+    with pytest.raises(InputError, match=match):
+        read_l1_csv(_write(tmp_path, pd.DataFrame(df)), **kw)
