@@ -13,9 +13,9 @@ Other units and names (converted to SI here, by :data:`TIME_UNITS` and :data:`LE
 and nowhere else): a table without ``t_s`` may have one ``t_ms`` or ``t_us`` column, and one
 without a length column one ``l1_cm``, ``l1_mm`` or ``l1_um`` (with ``l1_err_<same unit>``).
 Any other column is named with ``time_column`` / ``length_column`` (``foamt1 run
---time-column "Time (ms):ms" --length-column "L1 (mm):mm"``): ``NAME`` or ``NAME:UNIT``, the
-unit one of :data:`TIME_UNITS` (default s) or of :data:`LENGTH_UNITS`, ``px`` or ``norm``
-(default m).
+--time-column "Time (ms)" --length-column "L1:mm"``): ``NAME`` or ``NAME:UNIT``, the unit one
+of :data:`TIME_UNITS` or of :data:`LENGTH_UNITS`, ``px`` or ``norm``; without ``:UNIT``, a
+unit in brackets ending the name (``(ms)``, ``[mm]``, ``(µm)``), else s and m.
 
 Missing-data policy (stated, counted)
 -------------------------------------
@@ -246,11 +246,23 @@ def validate_l1_table(df, *, where: str = "table", px_per_m: float | None = None
 
 def _column_spec(spec: str, units, extra=(), default: str = "") -> tuple[str, str]:
     """``"NAME"`` or ``"NAME:UNIT"`` -> (name, unit); a suffix that is no unit stays in the
-    name (a column may hold a colon)."""
+    name (a column may hold a colon). Without ``:UNIT``, a unit in brackets at the end of the
+    name is taken (``"Time (ms)"``, ``"L1 [mm]"``), else ``default``."""
+    import re
+
+    known = (*units, *extra)
+
+    def norm(u: str) -> str:
+        return u.strip().replace("\u00b5", "u").replace("\u03bc", "u")  # micro sign, mu
+
     name, sep, unit = str(spec).rpartition(":")
-    if sep and unit.strip() in (*units, *extra):
-        return name.strip(), unit.strip()
-    return str(spec).strip(), default
+    if sep and norm(unit) in known:
+        return name.strip(), norm(unit)
+    name = str(spec).strip()
+    m = re.search(r"[(\[]\s*([^()\[\]]+?)\s*[)\]]\s*$", name)
+    if m and norm(m.group(1)) in known:
+        return name, norm(m.group(1))
+    return name, default
 
 
 def map_columns(df, where: str, time_column: str | None = None,

@@ -59,13 +59,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--px-per-m", dest="px_per_m", type=float, default=None,
                         help="scale for an l1_px column, pixels per metre")
     parser.add_argument("--time-column", dest="time_column", default=None, metavar="NAME[:UNIT]",
-                        help="CSV input: the time column (s from the T1) if not t_s / t_ms / "
-                        "t_us; UNIT s (default), ms or us")
+                        help="CSV input: the time column (from the T1) if not t_s / t_ms / "
+                        "t_us; UNIT s, ms or us (default: a unit in brackets ending NAME, "
+                        "else s)")
     parser.add_argument("--length-column", dest="length_column", default=None,
                         metavar="NAME[:UNIT]",
                         help="CSV input: the l1 column if not l1_m / l1_px / l1_norm / "
-                        "l1_mm ...; UNIT m (default), cm, mm, um, px (with --px-per-m) or "
-                        "norm")
+                        "l1_mm ...; UNIT m, cm, mm, um, px (with --px-per-m) or norm "
+                        "(default: a unit in brackets ending NAME, else m)")
     parser.add_argument("--criterion", type=float, default=0.99,
                         help="p of the p-criterion (0.99 SDS, 0.85 BLG; default 0.99)")
     parser.add_argument("--model", default="vfst", help="vfst (default), vf, st or ds")

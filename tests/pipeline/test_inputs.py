@@ -207,6 +207,10 @@ def test_other_units_and_column_names(tmp_path):
     np.testing.assert_allclose(got.table.t_s, ref.t_s, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(got.table.l1_m, ref.l1_m, rtol=1e-12)
     assert "l1_err_m" not in got.table  # (an error column in another unit is not guessed)
+    # the unit in brackets at the end of a name, when no :UNIT is given
+    got = read_l1_csv(p, time_column="Time (ms)", length_column="L1 [um]")
+    np.testing.assert_allclose(got.table.t_s, ref.t_s, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(got.table.l1_m, ref.l1_m, rtol=1e-12)
     # pixels and normalised lengths by name
     px = pd.DataFrame({"time": t, "len": l1 * 5000.0, "l1_m": l1 * 3.0})
     p = _write(tmp_path, px, "px.csv")
