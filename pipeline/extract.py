@@ -364,9 +364,11 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         "synthetic": synthetic, "foamt1_version": __version__, "warnings": warnings,
         "message": msg,
     }
+    from . import detect
     from .compiled import mark_kernels_cached
 
-    mark_kernels_cached()  # (the detector's kernels are compiled and cached by now)
+    if detect.USE_COMPILED:
+        mark_kernels_cached()  # (the detector's kernels are compiled and cached by now)
     return ExtractionResult(table=table, meta=meta, calibration=cal, appearance=app,
                             detections=tuple(rows_det) if keep_detections else (), t1=t1,
                             stopped_at=stopped_at, message=msg)

@@ -316,6 +316,8 @@ def map_columns(df, where: str, time_column: str | None = None,
             u = found[0]
             ren[f"l1_{u}"] = ("l1_m", u)
             lf = LENGTH_UNITS[u]
+            # errors in the same unit only (an l1_err_m would be scaled as if in that unit)
+            drop += [c for c in cols if c in ("l1_err_m", "l1_err_px")]
             if f"l1_err_{u}" in cols:
                 ren[f"l1_err_{u}"] = ("l1_err_m", u)
     notes = [f"column {a!r} read as {b} (from {u})" for a, (b, u) in ren.items()]

@@ -199,6 +199,13 @@ def test_other_units_and_column_names(tmp_path):
     np.testing.assert_allclose(got.table.l1_m, ref.l1_m, rtol=1e-12)
     np.testing.assert_allclose(got.table.l1_err_m, 2e-5, rtol=1e-12)
     assert any("'t_ms' read as t_s" in n for n in got.notes)
+    # an error column in metres beside lengths in mm is not rescaled as if in mm
+    both = pd.DataFrame({"t_ms": t * 1e3, "l1_mm": l1 * 1e3, "l1_err_m": 3e-5,
+                         "l1_err_mm": 0.02})
+    got = read_l1_csv(_write(tmp_path, both, "both.csv"))
+    np.testing.assert_allclose(got.table.l1_err_m, 2e-5, rtol=1e-12)
+    got = read_l1_csv(_write(tmp_path, both.drop(columns="l1_err_mm"), "m_err.csv"))
+    assert "l1_err_m" not in got.table
     # free names with units; another lab's extra columns are left alone
     other = pd.DataFrame({"Time (ms)": t * 1e3, "L1 [um]": l1 * 1e6, "l1_m": l1 * 7.0,
                           "l1_err_m": 1.0})
