@@ -69,10 +69,13 @@ def _terminate_as_interrupt():
 _EXTRACTING = ("extract", "run", "table1", "demo")
 
 
-def _note_first_compile(command: str) -> None:
+def _note_first_compile(command: str, inputs=()) -> None:
     """Say so before a run that will compile the detector's kernels (~30 s of silence
-    otherwise, the first time after installing or updating foamt1)."""
+    otherwise, the first time after installing or updating foamt1); ``foamt1 run`` only
+    when an input is not a CSV."""
     if command not in _EXTRACTING:
+        return
+    if command == "run" and all(str(p).lower().endswith(".csv") for p in inputs):
         return
     from . import compiled
 
@@ -92,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     restore = _terminate_as_interrupt()
     try:
-        _note_first_compile(args.command)
+        _note_first_compile(args.command, getattr(args, "inputs", ()) or ())
         return int(args._module.run(args) or 0)
     except InputError as exc:
         print(f"foamt1 {args.command}: error: {exc}", file=sys.stderr)

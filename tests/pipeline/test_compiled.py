@@ -157,3 +157,11 @@ def test_first_compile_note(tmp_path, monkeypatch, capsys):
     assert marker.exists() and compiled.kernels_cached()
     assert main(["extract", str(video), "-o", str(tmp_path / "b.csv"), "--no-progress"]) == 0
     assert "compiling" not in capsys.readouterr().err
+    # foamt1 run on CSVs compiles nothing: no note, even before any extraction
+    from pipeline.cli import _note_first_compile
+
+    marker.unlink()
+    _note_first_compile("run", ["a.csv", "b.CSV"])
+    assert "compiling" not in capsys.readouterr().err
+    _note_first_compile("run", ["a.csv", str(video)])
+    assert "compiling" in capsys.readouterr().err
