@@ -244,16 +244,24 @@ def validate_l1_table(df, *, where: str = "table", px_per_m: float | None = None
                    n_not_ok=n_not_ok, notes=tuple(notes))
 
 
-def _column_spec(spec: str, units, extra=(), default: str = "") -> tuple[str, str]:
+#: other spellings of the units in column names and options (after lower-casing)
+_UNIT_ALIASES = {"sec": "s", "msec": "ms", "usec": "us", "micron": "um", "microns": "um",
+                 "pixel": "px", "pixels": "px"}
+
+
+def _column_spec(spec: str, units, extra=(), default: str = "") -> tuple[str, str | None]:
     """``"NAME"`` or ``"NAME:UNIT"`` -> (name, unit); a suffix that is no unit stays in the
-    name (a column may hold a colon). Without ``:UNIT``, a unit in brackets at the end of the
-    name is taken (``"Time (ms)"``, ``"L1 [mm]"``), else ``default``."""
+    name (a column may hold a colon). Without ``:UNIT``: a unit in brackets at the end of the
+    name (``"Time (ms)"``, ``"L1 [mm]"``) or after its last underscore (``t_ms``, ``l1_px``);
+    None if the name holds brackets with no known unit (the caller asks for one); else
+    ``default``."""
     import re
 
     known = (*units, *extra)
 
     def norm(u: str) -> str:
-        return u.strip().replace("\u00b5", "u").replace("\u03bc", "u")  # micro sign, mu
+        u = u.strip().replace("\u00b5", "u").replace("\u03bc", "u").lower()  # micro, mu
+        return _UNIT_ALIASES.get(u, u)
 
     name, sep, unit = str(spec).rpartition(":")
     if sep and norm(unit) in known:
@@ -262,7 +270,17 @@ def _column_spec(spec: str, units, extra=(), default: str = "") -> tuple[str, st
     m = re.search(r"[(\[]\s*([^()\[\]]+?)\s*[)\]]\s*$", name)
     if m and norm(m.group(1)) in known:
         return name, norm(m.group(1))
+    m = re.search(r"_([^\W_]+)$", name)  # t_ms, l1_mm, l1_px, l1_norm, time_us
+    if m and norm(m.group(1)) in known:
+        return name, norm(m.group(1))
+    if re.search(r"[(\[][^()\[\]]*[)\]]", name):  # a bracket, but no unit we know
+        return name, None
     return name, default
+
+
+def _not_a_unit(name: str) -> str:
+    head, sep, tail = name.rpartition(":")
+    return f"; {tail.strip()!r} is not one of them" if sep and head else ""
 
 
 def map_columns(df, where: str, time_column: str | None = None,
@@ -280,7 +298,11 @@ def map_columns(df, where: str, time_column: str | None = None,
         if name not in cols:
             raise InputError(f"time column {name!r} not found; columns found: {cols}", where,
                              "give the column's name as in the header (NAME or NAME:UNIT, "
-                             f"units {', '.join(TIME_UNITS)})")
+                             f"units {', '.join(TIME_UNITS)}{_not_a_unit(name)})")
+        if unit is None:
+            raise InputError(f"cannot tell the unit of the time column {name!r}", where,
+                             f"add it: --time-column '{name}:UNIT', UNIT one of "
+                             f"{', '.join(TIME_UNITS)}")
         tf = TIME_UNITS[unit]
         if name != "t_s" or unit != "s":
             ren[name] = ("t_s", unit)
@@ -298,7 +320,12 @@ def map_columns(df, where: str, time_column: str | None = None,
         if name not in cols:
             raise InputError(f"length column {name!r} not found; columns found: {cols}",
                              where, "give the column's name as in the header (NAME or "
-                             f"NAME:UNIT, units {', '.join(LENGTH_UNITS)}, px, norm)")
+                             f"NAME:UNIT, units {', '.join(LENGTH_UNITS)}, px, norm"
+                             f"{_not_a_unit(name)})")
+        if unit is None:
+            raise InputError(f"cannot tell the unit of the length column {name!r}", where,
+                             f"add it: --length-column '{name}:UNIT', UNIT one of "
+                             f"{', '.join(LENGTH_UNITS)}, px, norm")
         target = {"px": "l1_px", "norm": "l1_norm"}.get(unit, "l1_m")
         lf = LENGTH_UNITS.get(unit, 1.0)
         # the chosen column only; error columns only with a standard column as it is (an
@@ -307,6 +334,8 @@ def map_columns(df, where: str, time_column: str | None = None,
         if name != target or lf != 1.0:
             ren[name] = (target, unit)
             drop += [c for c in cols if c != name and c in ("l1_err_m", "l1_err_px")]
+            if unit in LENGTH_UNITS and unit != "m" and f"l1_err_{unit}" in cols:
+                ren[f"l1_err_{unit}"] = ("l1_err_m", unit)  # the errors in the same unit
     elif not any(c in cols for c in LENGTH_COLUMNS):
         found = [u for u in LENGTH_UNITS if u != "m" and f"l1_{u}" in cols]
         if len(found) > 1:
@@ -372,6 +401,10 @@ def read_l1_csv(path: str | os.PathLike, *, px_per_m: float | None = None,
         raise InputError(f"cannot read as CSV ({type(exc).__name__}: {exc})", str(p),
                          "the file must be a comma-separated table with a header row") from None
     df.columns = [str(c).strip().lstrip("\ufeff") for c in df.columns]
+    dup = sorted({c for c in df.columns if list(df.columns).count(c) > 1})
+    if dup:
+        raise InputError(f"column name(s) {', '.join(map(repr, dup))} appear more than once "
+                         f"in the header", str(p), "rename or drop the repeated columns")
     if any(ch < " " and ch not in "\t\r\n" for c in df.columns for ch in c):
         raise InputError("not a text table (control characters in its first line)", str(p),
                          "give the CSV of l1(t); a video goes to foamt1 run/extract as it is")
@@ -386,8 +419,14 @@ def read_l1_csv(path: str | os.PathLike, *, px_per_m: float | None = None,
     side = find_sidecar(p)
     meta = read_sidecar(side) if side is not None else {}
     df, tf, lf, mapped = map_columns(df, str(p), time_column, length_column)
-    got = validate_l1_table(df, where=str(p), px_per_m=px_per_m, min_points=min_points,
-                            meta=meta)
+    try:
+        got = validate_l1_table(df, where=str(p), px_per_m=px_per_m, min_points=min_points,
+                                meta=meta)
+    except InputError as exc:
+        if not mapped:
+            raise
+        raise InputError(f"{exc.what} (values as in the file, before conversion; "
+                         f"{'; '.join(mapped)})", exc.where, exc.fix) from None
     if tf != 1.0 or lf != 1.0:
         # (the checks are scale-free: times and lengths converted after them)
         tab = got.table.copy()
@@ -421,8 +460,8 @@ def _dialect(p: Path) -> tuple[str, bool]:
 
     try:
         with open(p, encoding="utf-8-sig", errors="replace") as fh:
-            lines = [ln for ln in (fh.readline() for _ in range(8))
-                     if ln.strip() and not ln.lstrip().startswith("#")][:2]
+            lines = [ln for ln in (fh.readline() for _ in range(200))
+                     if ln.strip() and not ln.lstrip().startswith("#")]
     except OSError:
         return ",", False
     if not lines:
@@ -434,7 +473,7 @@ def _dialect(p: Path) -> tuple[str, bool]:
             sep = "\t"
         elif ";" in head:
             sep = ";"
-    dec = sep != "," and len(lines) > 1 and re.search(r"\d,\d", lines[1]) is not None
+    dec = sep != "," and any(re.search(r"\d,\d", ln) for ln in lines[1:])
     return sep, dec
 
 

@@ -136,7 +136,13 @@ def _load(path, args, workdir):
                      px_per_m=args.px_per_m, t1_frame=args.t1_frame,
                      time_column=getattr(args, "time_column", None),
                      length_column=getattr(args, "length_column", None))
-    return got.table, got.meta, got.overlay, list(got.notes)
+    notes = list(got.notes)
+    cols = [o for o, v in (("--time-column", getattr(args, "time_column", None)),
+                           ("--length-column", getattr(args, "length_column", None))) if v]
+    if cols and not str(path).lower().endswith(".csv"):
+        notes.append(f"{' and '.join(cols)} ignored: they name CSV columns, and this input is "
+                     f"a video or a folder of frames")
+    return got.table, got.meta, got.overlay, notes
 
 
 def _geometry(args, meta, where):

@@ -298,3 +298,22 @@ def test_csv_in_other_units_and_names(tmp_path):
     assert a["success"] and b["success"] and a["ndata"] == b["ndata"]
     for k in ("E_hat", "T_lambda_s"):
         assert b[k]["value"] == pytest.approx(a[k]["value"], rel=1e-6), k
+
+
+def test_column_options_with_a_video_input_are_said_to_be_ignored(tmp_path, monkeypatch):
+    import argparse
+
+    from pipeline import inputs
+    from pipeline.commands import run as run_cmd
+
+    def fake_load(path, **kw):
+        return inputs.LoadedInput(pd.DataFrame({"t_s": [0.0], "l1_m": [1.0]}), {}, None, (),
+                                  None)
+
+    monkeypatch.setattr(inputs, "load_input", fake_load)
+    args = argparse.Namespace(fps=None, d1=None, px_per_m=None, t1_frame=None,
+                              time_column="Time (ms)", length_column=None)
+    *_, notes = run_cmd._load(tmp_path / "run1.avi", args, tmp_path)
+    assert any("--time-column ignored" in n for n in notes)
+    *_, notes = run_cmd._load(tmp_path / "run1.csv", args, tmp_path)
+    assert not any("ignored" in n for n in notes)

@@ -238,3 +238,49 @@ def test_other_units_and_column_names(tmp_path):
 def test_column_choice_errors(tmp_path, df, kw, match):
     with pytest.raises(InputError, match=match):
         read_l1_csv(_write(tmp_path, pd.DataFrame(df)), **kw)
+
+
+def test_named_columns_take_their_unit_or_ask_for_it(tmp_path):
+    """(Review H31) a named column's unit comes from its :UNIT, its brackets or its
+    ``_<unit>`` suffix; brackets with no unit known are an error, never a silent s or m."""
+    t, l1 = _curve()
+    ref = read_l1_csv(_write(tmp_path, pd.DataFrame({"t_s": t, "l1_m": l1}), "si.csv")).table
+    df = pd.DataFrame({"t_ms": t * 1e3, "l1_mm": l1 * 1e3, "l1_err_mm": 0.02,
+                       "Time [MSEC]": t * 1e3, "L1 (microns)": l1 * 1e6,
+                       "L1 [mm] (smoothed)": l1 * 1e3, "Zeit (Sekunden)": t})
+    p = _write(tmp_path, df, "lab.csv")
+    for tc, lc in (("t_ms", "l1_mm"), ("Time [MSEC]", "L1 (microns)"), ("t_ms", "l1_mm:mm")):
+        got = read_l1_csv(p, time_column=tc, length_column=lc)
+        np.testing.assert_allclose(got.table.t_s, ref.t_s, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(got.table.l1_m, ref.l1_m, rtol=1e-12)
+    # the named l1_<unit> keeps its own l1_err_<unit>
+    np.testing.assert_allclose(got.table.l1_err_m, 2e-5, rtol=1e-12)
+    with pytest.raises(InputError, match="cannot tell the unit of the length column"):
+        read_l1_csv(p, length_column="L1 [mm] (smoothed)")
+    with pytest.raises(InputError, match="cannot tell the unit of the time column"):
+        read_l1_csv(p, time_column="Zeit (Sekunden)")
+    with pytest.raises(InputError, match="'inch' is not one of them"):
+        read_l1_csv(p, length_column="L:inch")
+
+
+def test_decimal_commas_found_past_the_first_row_and_errors_in_file_units(tmp_path):
+    """(Review H31) a semicolon file whose first rows have no decimal comma (whole ms,
+    empty lengths before the T1) is still read with decimal commas; an error after renaming
+    says the values are the file's, before conversion."""
+    lines = ["t_ms;l1_mm"] + [f"{k};" for k in range(-5, 0)]
+    lines += [f"{k};{40 * (1 - 0.9 * np.exp(-k / 100)):.4f}".replace(".", ",")
+              for k in range(0, 1000, 10)]
+    p = tmp_path / "semi.csv"
+    p.write_text("\n".join(lines) + "\n")
+    got = read_l1_csv(p)
+    assert got.table.t_s.iloc[-1] == pytest.approx(0.99)
+    assert got.table.l1_m.iloc[-1] == pytest.approx(0.04 * (1 - 0.9 * np.exp(-9.9)), rel=1e-4)
+    p2 = tmp_path / "bad.csv"
+    p2.write_text("t_ms,l1_mm\n" + "\n".join(f"{k},{1 + k}" for k in range(20))
+                  + "\n5,1\n")
+    with pytest.raises(InputError, match=r"before conversion; column 't_ms' read as t_s"):
+        read_l1_csv(p2)
+    p3 = tmp_path / "dup.csv"
+    p3.write_text("t_s, t_s,l1_m\n0,0,1\n")
+    with pytest.raises(InputError, match="appear more than once"):
+        read_l1_csv(p3)
