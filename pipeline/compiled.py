@@ -162,9 +162,12 @@ def kernels_cached() -> bool:
 def mark_kernels_cached() -> None:
     """Record that this version's kernels are compiled and cached (see :func:`kernels_cached`;
     a folder that cannot be written is skipped)."""
-    if numba is None or kernels_cached():
+    if numba is None:
         return
-    for p in _markers():
+    places = _markers()
+    if any(p.exists() for p in places):
+        return
+    for p in places:
         try:
             p.parent.mkdir(parents=True, exist_ok=True)
             p.touch()

@@ -278,9 +278,22 @@ def _column_spec(spec: str, units, extra=(), default: str = "") -> tuple[str, st
     return name, default
 
 
-def _not_a_unit(name: str) -> str:
-    head, sep, tail = name.rpartition(":")
-    return f"; {tail.strip()!r} is not one of them" if sep and head else ""
+def _named_column(spec: str, cols: list, where: str, kind: str, units: tuple,
+                  default: str) -> tuple[str, str]:
+    """``(name, unit)`` of the ``kind`` ("time" or "length") column named by ``spec``
+    (:func:`_column_spec`), which must be in ``cols`` and have a unit it can tell."""
+    name, unit = _column_spec(spec, units, default=default)
+    listed = ", ".join(units)
+    if name not in cols:
+        head, sep, tail = name.rpartition(":")
+        bad = f"; {tail.strip()!r} is not one of them" if sep and head else ""
+        raise InputError(f"{kind} column {name!r} not found; columns found: {cols}", where,
+                         "give the column's name as in the header (NAME or NAME:UNIT, "
+                         f"units {listed}{bad})")
+    if unit is None:
+        raise InputError(f"cannot tell the unit of the {kind} column {name!r}", where,
+                         f"add it: --{kind}-column '{name}:UNIT', UNIT one of {listed}")
+    return name, unit
 
 
 def map_columns(df, where: str, time_column: str | None = None,
@@ -294,15 +307,7 @@ def map_columns(df, where: str, time_column: str | None = None,
     drop: list[str] = []
     tf = lf = 1.0
     if time_column is not None:
-        name, unit = _column_spec(time_column, TIME_UNITS, default="s")
-        if name not in cols:
-            raise InputError(f"time column {name!r} not found; columns found: {cols}", where,
-                             "give the column's name as in the header (NAME or NAME:UNIT, "
-                             f"units {', '.join(TIME_UNITS)}{_not_a_unit(name)})")
-        if unit is None:
-            raise InputError(f"cannot tell the unit of the time column {name!r}", where,
-                             f"add it: --time-column '{name}:UNIT', UNIT one of "
-                             f"{', '.join(TIME_UNITS)}")
+        name, unit = _named_column(time_column, cols, where, "time", tuple(TIME_UNITS), "s")
         tf = TIME_UNITS[unit]
         if name != "t_s" or unit != "s":
             ren[name] = ("t_s", unit)
@@ -316,16 +321,8 @@ def map_columns(df, where: str, time_column: str | None = None,
             ren[found[0]] = ("t_s", found[0][2:])
             tf = TIME_UNITS[found[0][2:]]
     if length_column is not None:
-        name, unit = _column_spec(length_column, LENGTH_UNITS, ("px", "norm"), default="m")
-        if name not in cols:
-            raise InputError(f"length column {name!r} not found; columns found: {cols}",
-                             where, "give the column's name as in the header (NAME or "
-                             f"NAME:UNIT, units {', '.join(LENGTH_UNITS)}, px, norm"
-                             f"{_not_a_unit(name)})")
-        if unit is None:
-            raise InputError(f"cannot tell the unit of the length column {name!r}", where,
-                             f"add it: --length-column '{name}:UNIT', UNIT one of "
-                             f"{', '.join(LENGTH_UNITS)}, px, norm")
+        name, unit = _named_column(length_column, cols, where, "length",
+                                   (*LENGTH_UNITS, "px", "norm"), "m")
         target = {"px": "l1_px", "norm": "l1_norm"}.get(unit, "l1_m")
         lf = LENGTH_UNITS.get(unit, 1.0)
         # the chosen column only; error columns only with a standard column as it is (an
