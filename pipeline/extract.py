@@ -155,11 +155,15 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         raise TypeError("frames must be a path, a FrameSequence or an (n, h, w) array")
     try:
         src = str(frames.path)
+        fps_given = fps is not None
         fps = float(fps) if fps is not None else frames.fps
         if fps is None or not (fps > 0 and math.isfinite(fps)):
-            raise InputError("frame rate unknown", where=src,
+            note = getattr(frames, "fps_note", "")
+            raise InputError("frame rate unknown" + (f": {note}" if note else ""), where=src,
                              fix="give --fps (frames per second of the recording)")
         n_total = len(frames)
+        # no stop given: read to the end, also past a frame count the container gives too low
+        read_to = None if stop is None else min(int(stop), n_total)
         stop = n_total if stop is None else min(int(stop), n_total)
         start = int(start)
         if not 0 <= start < stop:
@@ -185,7 +189,8 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         last_img, last_i = probe.result()
         # decoding starts now, in its thread (after the probe: they share the reader), while
         # the calibration and the appearance are measured here
-        gen = frames.iter_frames(start, stop, prefetch=_prefetch(first))
+        gen = frames.iter_frames(start, read_to, prefetch=_prefetch(first),
+                                 unreadable="keep")
         head = next(gen, None)
         if calibration is None:
             if last_img is not None:
@@ -216,7 +221,8 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                 gen.close()
                 hit = _pins_further_back(frames, start, last_i, d1_m, device_frame,
                                          fixed_side)
-                gen = frames.iter_frames(start, stop, prefetch=_prefetch(first))
+                gen = frames.iter_frames(start, read_to, prefetch=_prefetch(first),
+                                         unreadable="keep")
                 head = next(gen, None)
                 if hit is not None:
                     cal_last, last_img, last_i = hit
@@ -229,7 +235,9 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                         f"give --d2 / the calibration of a good frame")
             base = cal_last or cal_first
             if base is None:
-                raise InputError(err.what, where=f"{src} {err.where}", fix=err.fix)
+                dark = getattr(frames, "dark_note", "")
+                raise InputError(err.what + (f" ({dark})" if dark else ""),
+                                 where=f"{src} {err.where}", fix=err.fix)
             # one frame's sub-pixel pins are good to a few hundredths of a pixel
             ref = [(last_i - start, base.pins_px)] if base is cal_last else []
             P = base.pins_px
@@ -284,7 +292,8 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                 app = estimate_appearance(img, cal)
                 moving = pins0 is not None and bool(
                     np.max(np.linalg.norm(cal.pins_px - pins0, axis=1)) > 0.5)
-                gen = frames.iter_frames(start, stop, prefetch=_prefetch(first))
+                gen = frames.iter_frames(start, read_to, prefetch=_prefetch(first),
+                                         unreadable="keep")
                 it = gen
                 if progress:
                     it = tqdm(it, total=stop - start, desc=Path(src).name + " (again)",
@@ -293,6 +302,20 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                                                             else None, fixed_side, img)
         stopped_at = frames.stopped_at
         stop_reason = frames.stop_reason
+        for note in (getattr(frames, "count_note", ""), getattr(frames, "dark_note", "")):
+            if note:
+                warnings.append(note)
+        fps, note = _check_frame_times(getattr(frames, "timestamps_ms", {}), fps, fps_given)
+        fps_source = ("given" if fps_given else "from the container's time stamps" if note
+                      and "used" in note else "from the container")
+        if note:
+            warnings.append(note)
+        unreadable = dict(frames.unreadable)
+        if unreadable:
+            named = "; ".join(list(unreadable.values())[:3])
+            warnings.append(
+                f"{len(unreadable)} frame file(s) could not be read and are kept as rows "
+                f"flagged 'unreadable' ({named}{'; ...' if len(unreadable) > 3 else ''})")
     finally:
         if probe is not None:
             probe.join()  # it reads with the same reader: done before the reader is closed
@@ -328,10 +351,10 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                              "happened before the first frame)") from None
     t1_time_s = t1.time_frames / fps
     # --- table
-    table = _build_table(idxs, rows_det, pins_flags, cal, fps, t1)
+    table = _build_table(idxs, rows_det, pins_flags, cal, fps, t1, stopped_at)
     n_ok = int(table["ok"].sum())
-    msg = (f"{len(table)} frames read, {n_ok} with l1; T1 at frame {t1.frame} "
-           f"({t1.method}, t = {t1_time_s:.6g} s from frame 0)")
+    msg = (f"{len(table)} frames read at {fps:.6g} fps ({fps_source}), {n_ok} with l1; T1 at "
+           f"frame {t1.frame} ({t1.method}, t = {t1_time_s:.6g} s from frame 0)")
     for w_ in warnings:
         msg += f"; WARNING: {w_}"
     if t1.n_gap:
@@ -350,11 +373,13 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
             synthetic = None
     meta = {
         "px_per_m": cal.px_per_m, "d1_m": cal.d1_m, "d2_m": cal.d2_m, "w": cal.w, "fps": fps,
+        "fps_source": fps_source,
         "t1_frame": int(t1.frame), "t1_time_s": t1_time_s, "t1_method": t1.method,
         "t1_gap_frames": int(t1.n_gap),
         "source": src, "grey_source": frames.grey_source, "n_frames": int(len(table)),
         "n_frames_expected": int(stop - start),
         "first_frame": int(start), "stopped_at": stopped_at, "stop_reason": stop_reason,
+        "unreadable_frames": {str(k): v for k, v in unreadable.items()},
         "n_ok": n_ok, "pins_px": cal.pins_px.tolist() if cal.has_pins else None,
         "pins_m": cal.pins_m().tolist() if cal.has_pins else None,
         "pin_names": ["left-bottom", "left-top", "right-bottom", "right-top"],
@@ -374,6 +399,49 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                             stopped_at=stopped_at, message=msg)
 
 
+def _check_frame_times(stamps_ms: dict, fps: float, given: bool) -> tuple[float, str]:
+    """The frame rate to use and a note ("" if none), from the container's time stamps of the
+    frames read in order (``{index: ms}``; AVI derives them from its rate, so they only ever
+    agree with it).
+
+    A straight line through the stamps gives the container's own frame interval. Steps that
+    differ from the median step, or stamps that stray from the line, by more than a quarter
+    interval and 1 ms (Matroska rounds them to 1 ms) mean dropped frames or a varying rate:
+    ``t_s`` (one frame every 1/fps) is then off, and the note says by how much. Stamps that
+    are even but at another rate than the container's frame rate (by more than 1 %; seen in
+    WMV: 1000 fps declared for 2 ms stamps) replace it, unless the rate was given (``--fps``:
+    high-speed cameras store a playback rate, and their stamps follow it).
+    """
+    if len(stamps_ms) < 6:
+        return fps, ""
+    i = np.array(sorted(stamps_ms), dtype=float)
+    t = np.array([stamps_ms[k] for k in sorted(stamps_ms)], dtype=float)
+    if not np.all(np.isfinite(t)):
+        return fps, ""
+    b, a = np.polyfit(i, t, 1)
+    if not b > 0:
+        return fps, ""  # (no usable stamps: constant or decreasing)
+    off = t - (a + b * i)
+    steps = np.diff(t)[np.diff(i) == 1]
+    med = float(np.median(steps)) if steps.size else b
+    # (stamps rounded to whole ms step by floor or ceil of the interval: at most 1 ms apart)
+    tol = max(0.25 * b, 1.0) + 1e-6
+    n_odd = int(np.sum(np.abs(steps - med) > tol))
+    if n_odd or float(np.max(np.abs(off))) > max(0.25 * b, 1.0) + 1e-6:
+        # the frames' own times against one frame every 1/fps
+        lag = (t - t[0]) - (i - i[0]) * 1000.0 / fps
+        return fps, (f"the container's frame time stamps are uneven ({n_odd} of {steps.size} "
+                     f"steps differ from {med:.4g} ms): frames were dropped or the rate "
+                     f"varies; t_s assumes one frame every {1000.0 / fps:.4g} ms and is off by "
+                     f"up to {float(np.max(np.abs(lag))):.3g} ms — check the recording")
+    rate = 1000.0 / b
+    if not given and abs(rate - fps) > 0.01 * fps:
+        return rate, (f"the container's frame rate ({fps:.6g} fps) disagrees with its frame "
+                      f"time stamps (one every {b:.4g} ms): {rate:.6g} fps used; give --fps "
+                      f"to set it")
+    return fps, ""
+
+
 def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
     """Detect every frame of ``it`` (``(index, frame)`` pairs), tracking the sliding pins from
     ``pins0`` (None: at the calibrated place throughout) until they settle at the calibrated
@@ -381,7 +449,7 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
     "blank_frame": see :func:`_blank`, against ``ref_img``) and the pins used per frame (None
     where the calibration's)."""
     from .calibrate import calibrate_frame, pins_settled, track_pins
-    from .detect import detect_frame
+    from .detect import Detection, detect_frame
 
     rows_det, idxs, pins_flags, pins_seen = [], [], [], []
     prior = before = None
@@ -390,6 +458,15 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
     checked = -RECHECK_FRAMES if cal is not None and cal.has_pins else None
     ref_std: list = []  # (measured on first use: the pins are rarely not where expected)
     for n, (i, img) in enumerate(it):
+        if img is None:
+            # a frame file that could not be read (frame folders go on past it): a row of its
+            # own, and the tracking starts again after it
+            rows_det.append(Detection(phase="none", flags=("unreadable",)))
+            idxs.append(i)
+            pins_flags.append("")
+            pins_seen.append(P)
+            before = prior = None
+            continue
         flag_pins = ""
         if P is None and checked is not None and n - checked >= RECHECK_FRAMES:
             # settled pins looked at again now and then: a rod moved after it settled (the next
@@ -549,7 +626,11 @@ def _prefetch(frame: np.ndarray, budget_bytes: int = 64 << 20) -> int:
     return int(min(256, max(8, budget_bytes // max(frame.nbytes, 1))))
 
 
-def _build_table(idxs, dets, pins_flags, cal, fps, t1):
+def _build_table(idxs, dets, pins_flags, cal, fps, t1, stopped_at=None):
+    """The l1 table (:data:`pipeline.l1table.L1_COLUMNS`). Besides the detections' flags:
+    ``topology`` (a post-T1 frame that looks pre-T1) and ``before_stop`` (the last frame read
+    before a video stopped part-way, which the decoder may have filled only in part: 2.3 px
+    off in the input audit), both making the row not ok."""
     import pandas as pd
 
     from .detect import BAD_FLAGS
@@ -584,12 +665,14 @@ def _build_table(idxs, dets, pins_flags, cal, fps, t1):
             cols[a + "_m"][post], cols[b + "_m"][post] = Vm[:, j, 0], Vm[:, j, 1]
     ok = np.zeros(n, bool)
     flags = []
-    bad_flags = BAD_FLAGS | {"topology"}
+    bad_flags = BAD_FLAGS | {"topology", "before_stop"}
     t1f = t1.frame
     for r, (i, d, pf, ph) in enumerate(zip(idxs, dets, pins_flags, phase, strict=True)):
         fl = list(d.flags)
         if pf:
             fl.append(pf)
+        if stopped_at is not None and i == stopped_at - 1:
+            fl.append("before_stop")
         before_t1 = i < t1f
         if before_t1 and "pre_t1" not in fl:
             fl.append("pre_t1")

@@ -18,8 +18,9 @@ import math
 import os
 import queue
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
+from types import MappingProxyType
 
 import numpy as np
 
@@ -94,6 +95,9 @@ def _map_luma(y: np.ndarray, how: str) -> np.ndarray:
     return cv2.addWeighted(y, _LIM_SCALE, y, 0.0, -16.0 * _LIM_SCALE)
 
 
+#: ``cv2.CAP_PROP_POS_MSEC`` (the container's time stamp of the frame just read)
+_POS_MSEC = 0
+
 #: frames decoded per block in sequential reading (:meth:`VideoFrames._read_block`)
 READ_BLOCK = 4
 
@@ -144,6 +148,32 @@ def _quiet_once():
             os.write(2, "".join(kept).encode())
 
 
+def _open_luma_capture(path: Path):
+    """``cv2.VideoCapture`` of ``path`` returning the decoder's planes (BGR conversion off,
+    :func:`decode_threads` threads), or None if OpenCV cannot open it so."""
+    import cv2
+
+    prop = getattr(cv2, "CAP_PROP_CONVERT_RGB", None)
+    nth = getattr(cv2, "CAP_PROP_N_THREADS", None)
+    if prop is None or nth is None:
+        return None
+    log = getattr(getattr(cv2, "utils", None), "logging", None)
+    level = log.getLogLevel() if log is not None else None
+    cap = None
+    try:
+        if log is not None:  # OpenCV warns when a capture is opened in this mode
+            log.setLogLevel(log.LOG_LEVEL_ERROR)
+        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [nth, decode_threads(), prop, 0])
+    except (cv2.error, TypeError):
+        cap = None
+    finally:
+        if log is not None:
+            log.setLogLevel(level)
+    if cap is None or not cap.isOpened():
+        return None
+    return cap
+
+
 def _luma_capture(path: Path, grey0: np.ndarray):
     """A capture returning the decoder's luma plane, if it reproduces ``grey0`` (frame 0
     decoded to BGR and converted to grey): ``(capture, frame 0, frame 1, map)`` (the capture
@@ -165,20 +195,9 @@ def _luma_capture(path: Path, grey0: np.ndarray):
     if prop is None or nth is None or grey0.dtype != np.uint8:
         return None
     grey0 = np.ascontiguousarray(grey0)
-    log = getattr(getattr(cv2, "utils", None), "logging", None)
-    level = log.getLogLevel() if log is not None else None
-    cap = None
     y = y1 = None
-    try:
-        if log is not None:  # OpenCV warns when a capture is opened in this mode
-            log.setLogLevel(log.LOG_LEVEL_ERROR)
-        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [nth, decode_threads(), prop, 0])
-    except (cv2.error, TypeError):
-        cap = None
-    finally:
-        if log is not None:
-            log.setLogLevel(level)
-    if cap is None or not cap.isOpened():
+    cap = _open_luma_capture(path)
+    if cap is None:
         return None
     try:
         with _quiet_once():
@@ -242,6 +261,10 @@ class FrameSequence(Sequence):
     stopped_at: int | None = None
     stop_reason: str = ""
     grey_source: str = "frames as given"
+    #: frames skipped by ``iter_frames(..., unreadable="keep")``: index -> why
+    unreadable: Mapping[int, str] = MappingProxyType({})
+    #: whether each frame is a file of its own (a bad one does not spoil the next)
+    _separate_files: bool = False
 
     # -- subclass API
     def _n(self) -> int:
@@ -278,15 +301,25 @@ class FrameSequence(Sequence):
             yield img
 
     def iter_frames(self, start: int = 0, stop: int | None = None, *,
-                    prefetch: int = 8) -> Iterator[tuple[int, np.ndarray]]:
+                    prefetch: int = 8, unreadable: str = "stop"
+                    ) -> Iterator[tuple[int, np.ndarray | None]]:
         """Yield ``(index, frame)`` for ``start <= index < stop`` in order, decoding ahead in a
         thread (up to ``prefetch`` frames; 0: no thread). Stops early (setting
-        :attr:`stopped_at`) if the source is unreadable from some frame on."""
+        :attr:`stopped_at`) if the source is unreadable from some frame on.
+
+        ``unreadable="keep"``: a source of separate files (a frame folder) yields
+        ``(index, None)`` for a file that cannot be read (or has another size) and goes on;
+        :attr:`unreadable` says why, per index. Videos stop there whatever the setting (their
+        later frames depend on the damaged one)."""
+        if unreadable not in ("stop", "keep"):
+            raise ValueError(f"unreadable must be 'stop' or 'keep', not {unreadable!r}")
         stop = len(self) if stop is None else min(int(stop), len(self))
         self.stopped_at, self.stop_reason = None, ""
+        self.unreadable = {}
+        keep = unreadable == "keep" and self._separate_files
         src = self._iter_from(int(start), stop)
         if prefetch <= 0:
-            yield from self._guarded(src, stop)
+            yield from self._guarded(src, stop, keep)
             return
         # frames are handed over in small batches: one hand-over (lock, wake-up, GIL switch)
         # costs ~0.1 ms of CPU, as much as the grey conversion of a 640x480 frame
@@ -307,7 +340,7 @@ class FrameSequence(Sequence):
         def work():
             chunk = []
             try:
-                for item in self._guarded(src, stop):
+                for item in self._guarded(src, stop, keep):
                     chunk.append(item)
                     # the first frame at once (the consumer may be waiting for it)
                     if len(chunk) >= batch or item[0] == start:
@@ -335,18 +368,26 @@ class FrameSequence(Sequence):
             stop_flag.set()
             th.join(timeout=5)
 
-    def _guarded(self, src, stop):
+    def _guarded(self, src, stop, keep: bool = False):
         expect = None
         for i, img in src:
+            if img is None and keep:
+                expect = i + 1
+                yield i, None
+                continue
             if img is None:
                 self.stopped_at = i
-                self.stop_reason = f"frame {i} could not be decoded"
+                self.stop_reason = (f"frame {i} could not be decoded (the file is damaged or "
+                                    "truncated there, or its container declares more frames "
+                                    "than it holds)")
                 return
             expect = i + 1
             yield i, img
         if expect is not None and expect < stop and self.stopped_at is None:
             self.stopped_at = expect
-            self.stop_reason = f"no frame readable after frame {expect - 1}"
+            self.stop_reason = (f"no frame readable after frame {expect - 1}: the file is "
+                                "truncated there, or its container declares more frames "
+                                "than it holds")
 
     def close(self) -> None:
         """Release the underlying reader (idempotent)."""
@@ -391,6 +432,18 @@ class FrameView(FrameSequence):
     @property
     def source_indices(self) -> list[int]:
         return self.indices
+
+
+def _count_frames(path: Path) -> int:
+    """Frames decodable from ``path`` (decoded once, without conversion)."""
+    cap = _open_capture(path)
+    n = 0
+    try:
+        while cap.grab():
+            n += 1
+    finally:
+        cap.release()
+    return n
 
 
 class VideoFrames(FrameSequence):
@@ -460,10 +513,41 @@ class VideoFrames(FrameSequence):
                     "limited": "luma plane (limited range, scaled to 0-255)",
                     "grey16": "16-bit grey plane (as stored)"}[self._luma]
         self.frame_shape = self._first.shape[:2]
-        n = int(self._cap.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
+        #: why frame 0 looks black, if it does through the 8-bit BGR path ("" otherwise)
+        self.dark_note = ""
+        if self._luma is None and self._first.dtype == np.uint8 and int(self._first.max()) < 32:
+            self.dark_note = (f"frame 0 is nearly black (grey levels up to "
+                              f"{int(self._first.max())} of 255 through OpenCV's 8-bit BGR "
+                              f"path): 10-16-bit data in a 16-bit stream? try --grey auto, or "
+                              f"export the frames as 16-bit tiff")
+        #: the container's presentation time (ms) of each frame read in order, by index
+        self.timestamps_ms: dict[int, float] = {}
+        # seeking is trusted until a seek lands elsewhere (elementary streams, stream-written
+        # Matroska and MPEG-TS files seek to frame 0 or nowhere while saying they succeeded)
+        self._seekable = True
+        #: what is known to be wrong with the container's frame count ("" if nothing)
+        self.count_note = ""
+        n = self._cap.get(cv2.CAP_PROP_FRAME_COUNT)
+        n = int(n) if math.isfinite(n or 0.0) else 0
+        self._declared = n
+        if not 0 < n < 1 << 31:
+            # no frame count in the container (raw streams, stream-written Matroska: OpenCV
+            # gives a negative or absurd number): counted once by decoding
+            n = _count_frames(self.path)
+            self.count_note = (f"the container gives no frame count: {n} frames counted by "
+                               "decoding")
         self._n_frames = max(n, 1)
+        # a count found too low at the end of a full reading is extended (see _iter_from)
+        self._count_checked = False
         cfps = float(self._cap.get(cv2.CAP_PROP_FPS) or 0.0)
         self.container_fps = cfps if math.isfinite(cfps) and cfps > 0 else None
+        #: why the container's frame rate is not used ("" if it is, or there is none)
+        self.fps_note = ""
+        if self.container_fps == 25.0 and self.count_note:
+            # an elementary stream (raw .h264 / .mjpeg ...) stores neither a frame count nor
+            # a rate: 25 is FFmpeg's default, not the recording's
+            self.container_fps = None
+            self.fps_note = "the stream stores no frame rate (25 fps is FFmpeg's default)"
         self.fps = float(fps) if fps is not None else self.container_fps
         self._lock = threading.Lock()
 
@@ -473,10 +557,44 @@ class VideoFrames(FrameSequence):
     def _seek(self, i: int) -> None:
         import cv2
 
-        if i != self._pos:
+        if i == self._pos:
+            return
+        # where the capture is (a frame read ahead was taken from it already)
+        at = self._pos + (self._ahead is not None)
+        self._ahead = None
+        if self._seekable:
             self._cap.set(cv2.CAP_PROP_POS_FRAMES, float(i))
-            self._pos = i
-            self._ahead = None
+            if self._cap.get(cv2.CAP_PROP_POS_FRAMES) == i:
+                self._pos = i
+                return
+            self._seekable = False
+            at = -1  # (somewhere: the failed seek may have moved it)
+        self._walk_to(i, at)
+
+    def _walk_to(self, i: int, at: int) -> None:
+        """Reach frame ``i`` by decoding (a source that cannot seek) from the capture's place
+        ``at``, or from the start (capture opened again) if ``i`` lies behind or ``at`` is
+        unknown (-1)."""
+        if not 0 <= at <= i:
+            self._cap.release()
+            self._cap = (_open_luma_capture(self.path) if self._luma is not None
+                         else _open_capture(self.path))
+            at = 0
+        while at < i and self._cap.grab():
+            at += 1
+        self._pos = i  # (a stream that ended first: the next read fails, as it should)
+
+    def _read_at(self, i: int) -> np.ndarray | None:
+        """Frame ``i`` (None if it cannot be decoded). A seek that said it succeeded and
+        gave no frame is tried again by decoding from the start (MPEG-TS)."""
+        sought = i != self._pos
+        self._seek(i)
+        img = self._read()
+        if img is None and sought and self._seekable and 0 < i < self._n_frames:
+            self._seekable = False
+            self._walk_to(i, -1)
+            img = self._read()
+        return img
 
     def _read(self) -> np.ndarray | None:
         self._pos += 1
@@ -486,14 +604,14 @@ class VideoFrames(FrameSequence):
         ok, img = self._cap.read()
         if not ok or img is None:
             return None
+        self.timestamps_ms[self._pos - 1] = self._cap.get(_POS_MSEC)
         return _to_grey(img) if self._luma is None else _map_luma(img, self._luma)
 
     def _get(self, i: int) -> np.ndarray:
         if i == 0:
             return self._first.copy()
         with self._lock:
-            self._seek(i)
-            img = self._read()
+            img = self._read_at(i)
         if img is None:
             raise InputError(f"frame {i} could not be decoded (truncated or corrupt video)",
                              where=str(self.path))
@@ -505,9 +623,8 @@ class VideoFrames(FrameSequence):
             if i == 0 and i < stop:
                 yield 0, self._first.copy()
                 i = 1
-            self._seek(i)
-            if self._ahead is not None and i < stop:
-                img = self._read()
+            if i < stop:
+                img = self._read_at(i)  # (a seek that failed is retried here)
                 yield i, img
                 if img is None:
                     return
@@ -518,6 +635,18 @@ class VideoFrames(FrameSequence):
                     if img is None:
                         return
                     i += 1
+            if stop == self._n_frames and not self._count_checked:
+                # read to the declared end: a container that declares too few frames (seen:
+                # NUT, Matroska with a changed frame size) has more, read on to the real end
+                self._count_checked = True
+                declared = self._n_frames
+                while (img := self._read()) is not None:
+                    self._n_frames += 1
+                    yield i, img
+                    i += 1
+                if self._n_frames > declared:
+                    self.count_note = (f"the container declares {declared} frames, "
+                                       f"{self._n_frames} were decoded (all were read)")
 
     def _read_block(self, n: int) -> list:
         """The next ``n`` frames in order, grey (a None last where reading failed).
@@ -535,12 +664,14 @@ class VideoFrames(FrameSequence):
             if reuse:
                 self._block = blk
         k, odd, failed = 0, None, False
+        stamps = self.timestamps_ms
         while k < n:
             ok, img = self._cap.read(blk[k])
             self._pos += 1
             if not ok or img is None:
                 failed = True
                 break
+            stamps[self._pos - 1] = self._cap.get(_POS_MSEC)
             if not np.shares_memory(img, blk[k]):
                 odd = img  # another size than frame 0: OpenCV gave it an array of its own
                 break
@@ -594,12 +725,18 @@ class ImageFolderFrames(FrameSequence):
             return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)]
 
         self.files = sorted(files, key=key)
+        if len(self.files) == 1:
+            _refuse_stack(self.files[0])
+        self._level_map = None  # (float and signed frames: one map for all, see _level_map)
+        self._separate_files = True
+        self.unreadable = {}
         _check_numbering(self.files, self.path)
         self.grey_source = "image files (colour converted with cv2.cvtColor)"
         self.fps = float(fps) if fps is not None else None
         first = self._load(0)
         if first is None:
-            raise InputError("first frame is not a readable image", where=str(self.files[0]))
+            raise InputError("first frame is not a readable image", where=str(self.files[0]),
+                             fix="replace or remove that file (frames are taken in name order)")
         self.frame_shape = first.shape[:2]
 
     def _load(self, i: int) -> np.ndarray | None:
@@ -610,8 +747,10 @@ class ImageFolderFrames(FrameSequence):
             return None
         img = _to_grey(img)
         if img.dtype not in (np.uint8, np.uint16):
-            img = np.clip(img, 0, None)
-            img = (img / max(float(img.max()), 1e-12) * 65535).astype(np.uint16)
+            if self._level_map is None:
+                self._level_map = _level_map(img)
+            lo, scale = self._level_map
+            img = np.clip((img.astype(np.float64) - lo) * scale, 0, 65535).astype(np.uint16)
         return img
 
     def _n(self) -> int:
@@ -628,31 +767,88 @@ class ImageFolderFrames(FrameSequence):
         return img
 
     def _iter_from(self, start, stop):
+        # (a None is yielded and the files after it are read on: iter_frames decides whether
+        # to stop there or to keep going)
         for i in range(start, stop):
             img = self._load(i)
-            if img is not None and img.shape[:2] != self.frame_shape:
+            if img is None:
+                self.unreadable[i] = f"{self.files[i].name}: not a readable image"
+            elif img.shape[:2] != self.frame_shape:
+                self.unreadable[i] = (f"{self.files[i].name}: {img.shape[1]}x{img.shape[0]} px, "
+                                      f"the first frame {self.frame_shape[1]}x"
+                                      f"{self.frame_shape[0]}")
                 img = None
             yield i, img
-            if img is None:
-                return
+
+
+def _refuse_stack(path: Path) -> None:
+    """An ``InputError`` for a multi-page TIFF (an ImageJ or camera stack), which is read
+    neither as a video nor as one frame per file."""
+    if path.suffix.lower() not in (".tif", ".tiff"):
+        return
+    import cv2
+
+    try:
+        n = int(cv2.imcount(str(path)))
+    except (cv2.error, AttributeError):
+        return
+    if n > 1:
+        raise InputError(f"a TIFF stack of {n} pages: foamt1 reads videos and folders of "
+                         "one image per frame", where=str(path),
+                         fix="save the stack as an image sequence (ImageJ: File > Save As > "
+                         "Image Sequence) and pass that folder with --fps")
+
+
+def _level_map(first: np.ndarray) -> tuple[float, float]:
+    """``(lo, scale)`` mapping the grey levels of float or signed-integer frames onto uint16
+    (``(v - lo) * scale``, clipped), fixed by the first frame for the whole sequence: frames
+    scaled one by one (each by its own maximum) would change brightness with a glint. Floats
+    in 0..1 take the usual 0..65535; anything else keeps the first frame's range in the lower
+    half (a brighter later frame clips only above twice its top), from 0 or from its minimum
+    if negative (background-subtracted frames)."""
+    v = np.asarray(first, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return 0.0, 1.0
+    lo, hi = min(float(v.min()), 0.0), float(v.max())
+    if first.dtype.kind == "f" and lo >= 0.0 and hi <= 1.0:
+        return 0.0, 65535.0
+    return lo, (32767.5 / (hi - lo) if hi > lo else 1.0)
 
 
 def _check_numbering(files: list[Path], folder: Path) -> None:
-    """Frame files numbered ``<prefix><n><suffix>`` (one prefix and suffix for all) must have
-    evenly stepped numbers (where at least 90 % of the steps are equal): frame times are the
-    files' positions / fps, so a missing run of files would silently shift every later time.
-    Other names are not checked."""
+    """Frame files numbered ``<prefix><n><suffix>`` must be evenly numbered: frame times are
+    the files' positions / fps, so missing files would silently shift every later time.
+
+    * A number that two files share (``frame_0001.png`` and ``frame_0001.jpg``; two cameras'
+      ``cam1_0001`` / ``cam2_0001``) is an error: two image sets are in the folder.
+    * Within one prefix and suffix, the steps between numbers must all be equal. They are
+      checked where they look like a frame counter (every step a whole multiple of the median
+      step: dropped frames, however many) or where at least 90 % of them are equal; numbers
+      that are not frame counters (time stamps with jitter) are left alone.
+    """
     import re
 
     m = [re.fullmatch(r"(.*?)(\d+)(\D*)", p.name) for p in files]
-    if len(files) < 3 or not all(m) or len({(x.group(1), x.group(3)) for x in m}) != 1:
+    if len(files) < 3 or not all(m):
         return
     n = np.array([int(x.group(2)) for x in m])
+    if len({(x.group(1), x.group(3)) for x in m}) != 1:
+        u, first, counts = np.unique(n, return_index=True, return_counts=True)
+        if np.any(counts > 1):
+            k = int(u[np.argmax(counts > 1)])
+            names = [p.name for p, v in zip(files, n.tolist(), strict=True) if v == k]
+            raise InputError(
+                f"two image sets in one folder: frame number {k} is in "
+                f"{' and '.join(names[:3])} ({int(np.sum(counts > 1))} number(s) repeated)",
+                where=str(folder), fix="move each set (each camera, or each file format) to "
+                "a folder of its own")
+        return
     d = np.diff(n)
     step = int(np.median(d))
     bad = np.nonzero(d != step)[0]
-    # (numbers that are not frame counters, e.g. time stamps with jitter, are left alone)
-    if step > 0 and 0 < bad.size <= 0.1 * d.size:
+    counter = step > 0 and bool(np.all(d % step == 0))
+    if step > 0 and bad.size and (counter or bad.size <= 0.1 * d.size):
         k = int(bad[0])
         raise InputError(
             f"frame files are not evenly numbered: {files[k].name} is followed by "
@@ -711,6 +907,7 @@ def open_frames(path, fps: float | None = None, grey: str = "auto") -> FrameSequ
     if p.is_dir():
         return ImageFolderFrames(p, fps=fps)
     if p.suffix.lower() in IMAGE_SUFFIXES:
+        _refuse_stack(p)
         raise InputError("a single image, not a video", where=str(p),
                          fix="pass the folder that holds all the frames")
     return VideoFrames(p, fps=fps, grey=grey)

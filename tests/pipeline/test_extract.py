@@ -104,6 +104,9 @@ def test_truncated_video_extracts_what_is_readable(video, tmp_path):
     assert len(res.table) == res.stopped_at
     assert f"stopped at frame {res.stopped_at}" in res.message
     assert res.meta["stopped_at"] == res.stopped_at
+    # the last frame read may be decoded in part (H32: 2.3 px off): not used
+    last = res.table.iloc[-1]
+    assert "before_stop" in last["flags"] and not last["ok"]
     # the calibration came from the last readable frames: lengths still right
     n = len(res.table)
     post = truth.phase.to_numpy()[:n] == "post_t1"
@@ -688,3 +691,55 @@ def test_pins_casting_a_shadow_are_measured_at_their_own_edge():
     assert cal.pin_radius_px == pytest.approx(r, rel=0.03)  # (before: +11 %)
     post = res.table["frame"] >= truth.attrs["t1_frame"]
     assert res.table.loc[post, "ok"].all()
+
+
+def test_frame_time_stamps_correct_a_wrong_rate_and_flag_dropped_frames():
+    """H32: WMV declared 1000 fps for frames 2 ms apart (every t_s halved), and a record with
+    10 of 90 frames dropped had t_s up to 17 ms off, both silently."""
+    from pipeline.extract import _check_frame_times
+
+    even = {k: 2.0 * k for k in range(2, 90)}
+    fps, note = _check_frame_times(even, 1000.0, given=False)
+    assert fps == pytest.approx(500.0) and "500 fps used" in note
+    assert _check_frame_times(even, 1000.0, given=True) == (1000.0, "")  # --fps wins
+    assert _check_frame_times(even, 500.0, given=False) == (500.0, "")
+    dropped = {}
+    t = 0.0
+    for k in range(2, 82):
+        dropped[k] = t
+        t += 4.0 if k % 8 == 0 else 2.0
+    fps, note = _check_frame_times(dropped, 500.0, given=False)
+    assert fps == 500.0 and "uneven (10 of 79 steps" in note and "up to 20 ms" in note
+    # Matroska rounds stamps to whole ms: 600 fps gives steps of 1 and 2 ms, which are fine
+    ms = {k: float(round(k * 1000.0 / 600.0)) for k in range(2, 90)}
+    assert _check_frame_times(ms, 600.0, given=False) == (600.0, "")
+    assert _check_frame_times({k: 0.0 for k in range(10)}, 500.0, given=False) == (500.0, "")
+
+
+def test_an_unreadable_frame_file_is_a_flagged_row(video, tmp_path):
+    """H32: one corrupt file in a folder dropped every later frame (exit 0, 50 of 90 rows)."""
+    import cv2
+
+    path, truth = video
+    cap = cv2.VideoCapture(str(path))
+    d = tmp_path / "frames"
+    d.mkdir()
+    k = 0
+    while True:
+        ok, img = cap.read()
+        if not ok:
+            break
+        cv2.imwrite(str(d / f"frame_{k:04d}.png"), cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))
+        k += 1
+    bad = 20
+    (d / f"frame_{bad:04d}.png").write_bytes(b"\x89PNG truncated")
+    res = extract(d, fps=FPS)
+    t = res.table
+    assert len(t) == k and res.stopped_at is None
+    row = t[t["frame"] == bad].iloc[0]
+    assert not row["ok"] and row["flags"] == "unreadable" and np.isnan(row["l1_px"])
+    assert res.meta["unreadable_frames"] == {str(bad): f"frame_{bad:04d}.png: not a readable image"}
+    assert "1 frame file(s) could not be read" in res.message
+    post = (truth.phase.to_numpy() == "post_t1") & t["ok"].to_numpy()
+    e = t.l1_px.to_numpy()[post] - truth.l1_px.to_numpy()[post]
+    assert post[bad + 1:].sum() >= 5 and np.sqrt(np.mean(e ** 2)) < 0.3

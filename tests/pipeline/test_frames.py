@@ -76,14 +76,14 @@ def test_truncated_video_stops_and_says_where(tmp_path):
 def test_folder_natural_order_and_fps(tmp_path):
     d = tmp_path / "frames"
     d.mkdir()
-    for i in (1, 2, 10, 11):
+    for i in (8, 9, 10, 11):  # (by name: 10, 11, 8, 9)
         img = np.zeros((20, 30), np.uint16)
         img[0, 0] = i
         cv2.imwrite(str(d / f"img_{i}.tif"), img)
     (d / "notes.txt").write_text("not a frame")
     f = open_frames(d, fps=2000)
     assert isinstance(f, ImageFolderFrames) and len(f) == 4 and f.fps == 2000.0
-    assert [int(x[0, 0]) for x in f] == [1, 2, 10, 11]
+    assert [int(x[0, 0]) for x in f] == [8, 9, 10, 11]
     assert f[0].dtype == np.uint16
 
 
@@ -379,3 +379,144 @@ def test_block_decoding_hands_out_frames_that_stay_put(tmp_path, codec, ext, gre
         a, b = [f for _, f in v.iter_frames(0, 2)]
         a[:] = 0  # frames do not share memory with each other
         assert _bar(b) == 1
+
+
+def _write_mjpeg_stream(path, n=30):
+    """An MJPEG elementary stream (JPEG files one after another, as some camera software
+    writes them): no frame count, no frame rate and no reliable seeking (OpenCV's seek lands
+    on frame 0 and says it succeeded)."""
+    frames = []
+    with open(path, "wb") as f:
+        for i in range(n):
+            img = np.full((48, 64), 30, np.uint8)
+            img[:, 2 * i:2 * i + 3] = 220  # a moving bar identifies the frame
+            frames.append(img)
+            f.write(cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 95])[1].tobytes())
+    return frames
+
+
+def test_stream_without_count_rate_or_seeking_is_read_right(tmp_path):
+    """Found by the input audit (H32): such a stream read as ONE frame ("no T1 found", or with
+    --t1-frame a 1-row CSV and exit 0), and a seek silently returned frame 0."""
+    path = tmp_path / "cam.mjpeg"
+    _write_mjpeg_stream(path)
+    ref = _plain_grey(path)
+    assert cv2.VideoCapture(str(path)).get(cv2.CAP_PROP_FRAME_COUNT) <= 0  # (the premise)
+    fr = open_frames(path)
+    assert len(fr) == 30 and "counted by decoding" in fr.count_note
+    assert fr.fps is None and "no frame rate" in fr.fps_note  # FFmpeg's 25 is not taken
+    for k in (20, 5, 29, 0, 1, 2, 28):  # random access, backwards and forwards
+        assert np.array_equal(fr[k], ref[k]), k
+    got = list(fr.iter_frames(0, None, prefetch=8))
+    assert [k for k, _ in got] == list(range(30))
+    assert all(np.array_equal(img, ref[k]) for k, img in got)
+    assert [k for k, _ in fr.iter_frames(7, 12, prefetch=0)] == [7, 8, 9, 10, 11]
+    with pytest.raises(InputError, match="no frame rate"):
+        from pipeline.extract import extract
+
+        extract(path)
+    fr.close()
+
+
+def test_a_frame_count_too_low_is_read_past(tmp_path):
+    """A container declaring fewer frames than it holds (seen: NUT, Matroska after a size
+    change) lost the rest silently; now they are read and the count is said to be wrong."""
+    path = tmp_path / "v.avi"
+    frames = _write_video(path, n=20)
+    fr = VideoFrames(path)
+    fr._n_frames = 15  # (as such a container declares)
+    got = list(fr.iter_frames(0, None, prefetch=4))
+    assert [k for k, _ in got] == list(range(20)) and len(fr) == 20
+    assert [_bar(img) for _, img in got] == [_bar(f) for f in frames]
+    assert "declares 15 frames, 20 were decoded" in fr.count_note
+    assert fr.stopped_at is None
+    # an explicit stop is kept
+    fr2 = VideoFrames(path)
+    assert [k for k, _ in fr2.iter_frames(0, 10, prefetch=0)] == list(range(10))
+    fr.close()
+    fr2.close()
+
+
+def test_folder_with_two_image_sets_or_frequent_gaps_is_refused(tmp_path):
+    """H32: png + jpg copies of the same frames interleaved into 180 frames at double rate
+    (T1 10 frames off, RMS 87 px), and every 9th frame missing (10 of 79 steps) passed the
+    old 10 % gap rule (RMS 13 px, times 10 % off), both silently."""
+    img = np.full((40, 50), 128, np.uint8)
+    dup = tmp_path / "dup"
+    dup.mkdir()
+    for i in range(10):
+        cv2.imwrite(str(dup / f"frame_{i:04d}.png"), img)
+        cv2.imwrite(str(dup / f"frame_{i:04d}.jpg"), img)
+    with pytest.raises(InputError, match="two image sets in one folder: frame number 0"):
+        open_frames(dup, fps=100.0)
+    gaps = tmp_path / "gaps"
+    gaps.mkdir()
+    for i in range(90):
+        if i % 9 != 5:
+            cv2.imwrite(str(gaps / f"frame_{i:04d}.png"), img)
+    with pytest.raises(InputError, match="not evenly numbered"):
+        open_frames(gaps, fps=100.0)
+    # two formats one after the other (no number repeated) stay accepted
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    for i in range(10):
+        cv2.imwrite(str(mixed / f"frame_{i:04d}.{'png' if i < 5 else 'tif'}"), img)
+    assert len(open_frames(mixed, fps=100.0)) == 10
+
+
+def test_an_unreadable_file_in_a_folder_is_skipped_when_asked(tmp_path):
+    """H32: one corrupt file lost every later frame (50 of 90 rows). With
+    ``unreadable="keep"`` (what the extraction uses) the folder goes on past it."""
+    for i in range(8):
+        img = np.full((40, 50), 20 * i, np.uint8)
+        cv2.imwrite(str(tmp_path / f"f_{i:03d}.png"), img)
+    (tmp_path / "f_003.png").write_bytes(b"not a png")
+    cv2.imwrite(str(tmp_path / "f_005.png"), np.zeros((30, 50), np.uint8))  # another size
+    fr = open_frames(tmp_path, fps=10.0)
+    kept = list(fr.iter_frames(0, None, prefetch=4, unreadable="keep"))
+    assert [k for k, _ in kept] == list(range(8))
+    assert [k for k, img in kept if img is None] == [3, 5]
+    assert [int(img[0, 0]) for k, img in kept if img is not None] == [0, 20, 40, 80, 120, 140]
+    assert "not a readable image" in fr.unreadable[3] and "50x30 px" in fr.unreadable[5]
+    assert fr.stopped_at is None
+    stopped = list(fr.iter_frames(0, None, prefetch=0))
+    assert [k for k, _ in stopped] == [0, 1, 2] and fr.stopped_at == 3
+    with pytest.raises(ValueError, match="unreadable must be"):
+        list(fr.iter_frames(0, None, unreadable="skip"))
+
+
+def test_float_and_signed_frames_share_one_grey_map(tmp_path):
+    """H32: each float frame was scaled by its own maximum, so one glint pixel made its frame
+    4.5x darker (30 post-T1 rows lost as low_contrast); int16 frames with negative values
+    were clipped at 0. One map, set by the first frame, now serves the whole folder."""
+    base = np.linspace(0.1, 0.4, 50, dtype=np.float32)[None, :].repeat(40, 0)
+    for i in range(4):
+        f = base.copy()
+        if i == 2:
+            f[0, 0] = 4.0  # a glint
+        cv2.imwrite(str(tmp_path / f"f_{i}.tif"), f)
+    fr = open_frames(tmp_path, fps=10.0)
+    got = [fr[i] for i in range(4)]
+    assert got[0].dtype == np.uint16
+    assert all(np.array_equal(g[1:], got[0][1:]) for g in got)  # the glint changes nothing else
+    assert got[2][0, 0] == 65535
+    signed = tmp_path / "signed"
+    signed.mkdir()
+    s = np.linspace(-300, 500, 50).astype(np.int16)[None, :].repeat(40, 0)
+    for i in range(3):
+        cv2.imwrite(str(signed / f"s_{i}.tif"), s)
+    g = open_frames(signed, fps=10.0)[0].astype(int)
+    assert np.all(np.diff(g[0]) > 0)  # the negative part is kept, in order, not clipped
+
+
+def test_a_tiff_stack_is_refused_with_what_to_do(tmp_path):
+    path = tmp_path / "stack.tif"
+    assert cv2.imwritemulti(str(path), [np.full((20, 30), 10 * i, np.uint8) for i in range(5)])
+    with pytest.raises(InputError, match="TIFF stack of 5 pages") as e:
+        open_frames(path, fps=10.0)
+    assert "Image Sequence" in e.value.fix
+    folder = tmp_path / "in_folder"
+    folder.mkdir()
+    path.rename(folder / "stack.tif")
+    with pytest.raises(InputError, match="TIFF stack of 5 pages"):
+        open_frames(folder, fps=10.0)
