@@ -174,6 +174,34 @@ def _open_luma_capture(path: Path):
     return cap
 
 
+def _range_of(y: np.ndarray, grey0: np.ndarray) -> str | None:
+    """Which of :data:`LUMA_MAPS` turns the 8-bit luma plane ``y`` into ``grey0`` (the BGR
+    path's grey), from the slope of grey against luma (every 8th row): 1 for full range,
+    255/219 for limited range; None (use the BGR path) where it is neither. A frame too flat
+    for a slope (standard deviation below 2 levels) takes the map nearer to ``grey0`` (ties:
+    full). The smaller mean difference alone picked "full" for limited-range mid-grey
+    footage, where the two maps nearly agree (input audit: contrast x0.85, RMS 0.42 px
+    against 0.36)."""
+    import cv2
+
+    ys = y[::8].astype(np.float32).ravel()
+    gs = grey0[::8].astype(np.float32).ravel()
+    ys -= ys.mean()
+    var = float(ys @ ys) / ys.size
+    if var < 4.0:
+        diff = [float(cv2.mean(cv2.absdiff(_map_luma(y, how), grey0))[0]) for how in LUMA_MAPS]
+        return LUMA_MAPS[int(np.argmin(diff))]
+    slope = float(ys @ (gs - gs.mean())) / ys.size / var
+    for how, want in (("full", 1.0), ("limited", _LIM_SCALE)):
+        if abs(slope - want) < LUMA_SLOPE_TOL:
+            return how
+    return None
+
+
+#: the grey-against-luma slope is taken as a range map's within this
+LUMA_SLOPE_TOL = 0.04
+
+
 def _luma_capture(path: Path, grey0: np.ndarray):
     """A capture returning the decoder's luma plane, if it reproduces ``grey0`` (frame 0
     decoded to BGR and converted to grey): ``(capture, frame 0, frame 1, map)`` (the capture
@@ -216,14 +244,13 @@ def _luma_capture(path: Path, grey0: np.ndarray):
         d = cv2.absdiff(cv2.convertScaleAbs(y, alpha=1.0 / 257.0), grey0)
         mean_d = float(cv2.mean(d)[0])
     else:
-        best = None
-        for how in LUMA_MAPS:
-            m = _map_luma(y, how)
-            d = cv2.absdiff(m, grey0)
-            mean_d = float(cv2.mean(d)[0])
-            if best is None or mean_d < best[1]:
-                best = (how, mean_d, m, d)
-        how, mean_d, m, d = best
+        how = _range_of(y, grey0)
+        if how is None:
+            cap.release()
+            return None
+        m = _map_luma(y, how)
+        d = cv2.absdiff(m, grey0)
+        mean_d = float(cv2.mean(d)[0])
     # (99th percentile <= tol: at most 1 % of the pixels farther than tol)
     if (mean_d > LUMA_MEAN_TOL
             or np.count_nonzero(d > LUMA_P99_TOL) > 0.01 * d.size):

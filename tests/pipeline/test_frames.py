@@ -520,3 +520,18 @@ def test_a_tiff_stack_is_refused_with_what_to_do(tmp_path):
     path.rename(folder / "stack.tif")
     with pytest.raises(InputError, match="TIFF stack of 5 pages"):
         open_frames(folder, fps=10.0)
+
+
+def test_luma_range_is_told_by_the_slope_not_the_smaller_difference():
+    """H32: limited-range mid-grey footage (levels near Y = 113, where the two maps nearly
+    agree) was read as full range (contrast x0.85, RMS 0.42 px against 0.36)."""
+    from pipeline.frames import _map_luma, _range_of
+
+    rng = np.random.default_rng(3)
+    y = np.clip(113 + rng.normal(0, 6, (96, 128)), 16, 235).astype(np.uint8)
+    assert _range_of(y, y) == "full"
+    assert _range_of(y, _map_luma(y, "limited")) == "limited"
+    assert _range_of(y, (0.5 * y + 60).astype(np.uint8)) is None  # neither: the BGR path
+    flat = np.full((96, 128), 60, np.uint8)  # too flat for a slope: the nearer map
+    assert _range_of(flat, flat) == "full"
+    assert _range_of(flat, _map_luma(flat, "limited")) == "limited"
