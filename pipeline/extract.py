@@ -305,6 +305,8 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         for note in (getattr(frames, "count_note", ""), getattr(frames, "dark_note", "")):
             if note:
                 warnings.append(note)
+        if not fps_given and getattr(frames, "rate_note", ""):
+            warnings.append(frames.rate_note)
         fps, note = _check_frame_times(getattr(frames, "timestamps_ms", {}), fps, fps_given)
         fps_source = ("given" if fps_given else "from the container's time stamps" if note
                       and "used" in note else "from the container")

@@ -461,6 +461,31 @@ class FrameView(FrameSequence):
         return self.indices
 
 
+def _avi_header_rates(path: Path) -> tuple[float | None, float | None] | None:
+    """``(main header fps, video stream header fps)`` of an AVI file (None for other files):
+    1e6 / ``avih.dwMicroSecPerFrame`` and ``strh.dwRate / dwScale`` (None where zero). OpenCV
+    reports the second; writers disagree on them (ffmpeg above 600 fps keeps the true rate in
+    the first only)."""
+    import struct
+
+    try:
+        with open(path, "rb") as f:
+            head = f.read(1 << 16)
+    except OSError:
+        return None
+    if head[:4] != b"RIFF" or head[8:12] != b"AVI ":
+        return None
+    i = head.find(b"avih")
+    j = head.find(b"strh", max(i, 0))
+    while j >= 0 and head[j + 8:j + 12] != b"vids":
+        j = head.find(b"strh", j + 4)
+    if i < 0 or j < 0 or len(head) < j + 36:
+        return None
+    us = struct.unpack_from("<I", head, i + 8)[0]
+    scale, rate = struct.unpack_from("<II", head, j + 28)
+    return (1e6 / us if us else None), (rate / scale if scale and rate else None)
+
+
 def _count_frames(path: Path) -> int:
     """Frames decodable from ``path`` (decoded once, without conversion)."""
     cap = _open_capture(path)
@@ -570,11 +595,24 @@ class VideoFrames(FrameSequence):
         self.container_fps = cfps if math.isfinite(cfps) and cfps > 0 else None
         #: why the container's frame rate is not used ("" if it is, or there is none)
         self.fps_note = ""
+        #: a doubt about the container's frame rate ("" if none)
+        self.rate_note = ""
         if self.container_fps == 25.0 and self.count_note:
             # an elementary stream (raw .h264 / .mjpeg ...) stores neither a frame count nor
             # a rate: 25 is FFmpeg's default, not the recording's
             self.container_fps = None
             self.fps_note = "the stream stores no frame rate (25 fps is FFmpeg's default)"
+        avi = _avi_header_rates(self.path)
+        if avi is not None:
+            main, stream = avi
+            if not stream:
+                self.container_fps = None
+                self.fps_note = ("the AVI's stream header stores no frame rate (dwRate 0; "
+                                 "25 fps is FFmpeg's default)")
+            elif main and abs(main - stream) > 0.01 * stream:
+                self.rate_note = (f"the AVI's headers disagree on the frame rate: main header "
+                                  f"{main:.6g} fps, stream header {stream:.6g} fps (the one "
+                                  f"used; ffmpeg writes at most 600 there): give --fps")
         self.fps = float(fps) if fps is not None else self.container_fps
         self._lock = threading.Lock()
 

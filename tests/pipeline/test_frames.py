@@ -535,3 +535,31 @@ def test_luma_range_is_told_by_the_slope_not_the_smaller_difference():
     flat = np.full((96, 128), 60, np.uint8)  # too flat for a slope: the nearer map
     assert _range_of(flat, flat) == "full"
     assert _range_of(flat, _map_luma(flat, "limited")) == "limited"
+
+
+def test_avi_headers_that_disagree_on_the_rate_are_said(tmp_path):
+    """H32: ffmpeg writes 600 in an AVI's stream header above 600 fps (the true 5000 only in
+    the main header), and a stream header rate of 0 made OpenCV report FFmpeg's 25 fps; both
+    silently (times 8-20x off)."""
+    import struct
+
+    good = tmp_path / "good.avi"
+    _write_video(good, n=6)
+    v = VideoFrames(good)
+    assert v.rate_note == "" and v.fps == 50.0
+    v.close()
+    data = bytearray(good.read_bytes())
+    i = data.find(b"avih")
+    j = data.find(b"strh")
+    two = tmp_path / "two_rates.avi"
+    struct.pack_into("<I", data, i + 8, 200)  # main header: 5000 fps
+    two.write_bytes(bytes(data))
+    v = VideoFrames(two)
+    assert "main header 5000 fps, stream header 50 fps" in v.rate_note
+    v.close()
+    zero = tmp_path / "zero_rate.avi"
+    struct.pack_into("<I", data, j + 32, 0)  # stream header dwRate 0
+    zero.write_bytes(bytes(data))
+    v = VideoFrames(zero)
+    assert v.fps is None and "dwRate 0" in v.fps_note
+    v.close()
