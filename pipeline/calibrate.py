@@ -441,8 +441,11 @@ def _refine_pin(frame, centre, radius, rounds) -> tuple[np.ndarray, float, int]:
         roi = np.asarray(img[y0:y1, x0:x1], dtype=np.float32)
         if _de.USE_COMPILED:
             out = np.empty(4)
-            if not _nb_pin_round(roi, c[0], c[1], r, disc, ring_th, dirs, float(x0),
-                                 float(y0), out):
+            try:
+                if not _nb_pin_round(roi, c[0], c[1], r, disc, ring_th, dirs, float(x0),
+                                     float(y0), out):
+                    break
+            except ZeroDivisionError:  # (edge points all in one place: no circle, no disc)
                 break
             c, r = _unshadowed(roi, c, r, out[:2].copy(), float(out[2]), float(out[3]), x0, y0)
             done += 1
@@ -472,7 +475,10 @@ def _refine_pin(frame, centre, radius, rounds) -> tuple[np.ndarray, float, int]:
         v0, v1 = v[rows, i - 1], v[rows, i]
         frac = (v0 - 0.5) / np.where(v0 - v1 > 1e-9, v0 - v1, 1.0)
         re = rad[i - 1] + frac * (rad[i] - rad[i - 1])
-        cc, rr, mad = _circle_fit(c + dirs[rows] * re[:, None])
+        try:
+            cc, rr, mad = _circle_fit(c + dirs[rows] * re[:, None])
+        except np.linalg.LinAlgError:
+            break
         c, r = _unshadowed(roi, c, r, cc, rr, mad, x0, y0)
         done += 1
     return c, float(r), done

@@ -307,11 +307,17 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                 warnings.append(note)
         if not fps_given and getattr(frames, "rate_note", ""):
             warnings.append(frames.rate_note)
+        fps_declared = fps
         fps, note = _check_frame_times(getattr(frames, "timestamps_ms", {}), fps, fps_given)
-        fps_source = ("given" if fps_given else "from the container's time stamps" if note
-                      and "used" in note else "from the container")
+        fps_source = ("given" if fps_given else "from the container's time stamps"
+                      if fps != fps_declared else getattr(frames, "fps_source", "given"))
         if note:
             warnings.append(note)
+        # a stop short of the declared count that the count itself explains: an estimate one
+        # frame long (duration x rate), or a count made at a declared rate the time stamps
+        # corrected (WMV: 180 declared at 1000 fps for 90 frames at 500): the file ends there
+        count_off = stopped_at is not None and _count_explains_stop(n_total, stopped_at, fps,
+                                                                    fps_declared)
         unreadable = dict(frames.unreadable)
         if unreadable:
             named = "; ".join(list(unreadable.values())[:3])
@@ -353,7 +359,8 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                              "happened before the first frame)") from None
     t1_time_s = t1.time_frames / fps
     # --- table
-    table = _build_table(idxs, rows_det, pins_flags, cal, fps, t1, stopped_at)
+    table = _build_table(idxs, rows_det, pins_flags, cal, fps, t1,
+                         None if count_off else stopped_at)
     n_ok = int(table["ok"].sum())
     msg = (f"{len(table)} frames read at {fps:.6g} fps ({fps_source}), {n_ok} with l1; T1 at "
            f"frame {t1.frame} ({t1.method}, t = {t1_time_s:.6g} s from frame 0)")
@@ -362,7 +369,10 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     if t1.n_gap:
         msg += (f"; {t1.n_gap} frame(s) just before it could not be measured: the T1 instant "
                 f"is interpolated across them (give --t1-frame if you know it)")
-    if stopped_at is not None:
+    if stopped_at is not None and count_off:
+        msg += (f"; the file ends at frame {stopped_at}, not at the {n_total} frames its "
+                f"container declares (an estimate)")
+    elif stopped_at is not None:
         msg += f"; reading stopped at frame {stopped_at} of {n_total} ({stop_reason})"
     synthetic = None
     sc = Path(src + ".synthetic.json")
@@ -401,18 +411,34 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                             stopped_at=stopped_at, message=msg)
 
 
+def _count_explains_stop(declared: int, stopped_at: int, fps: float,
+                         fps_declared: float) -> bool:
+    """Whether a video that stopped at frame ``stopped_at`` simply ends there: its container's
+    count ``declared`` is an estimate (duration x rate, the duration rounded to 1 ms: one
+    frame and the frames of a millisecond too many; Matroska at 2000 fps declared 92 for 90),
+    or was made at a declared rate that the time stamps corrected (WMV: 180 declared at 1000
+    fps for 90 frames at 500)."""
+    slack = 1.0 + fps_declared / 1000.0
+    return (declared - stopped_at <= slack
+            or abs(declared * fps / fps_declared - stopped_at) <= slack)
+
+
 def _check_frame_times(stamps_ms: dict, fps: float, given: bool) -> tuple[float, str]:
     """The frame rate to use and a note ("" if none), from the container's time stamps of the
     frames read in order (``{index: ms}``; AVI derives them from its rate, so they only ever
     agree with it).
 
-    A straight line through the stamps gives the container's own frame interval. Steps that
-    differ from the median step, or stamps that stray from the line, by more than a quarter
-    interval and 1 ms (Matroska rounds them to 1 ms) mean dropped frames or a varying rate:
-    ``t_s`` (one frame every 1/fps) is then off, and the note says by how much. Stamps that
-    are even but at another rate than the container's frame rate (by more than 1 %; seen in
-    WMV: 1000 fps declared for 2 ms stamps) replace it, unless the rate was given (``--fps``:
-    high-speed cameras store a playback rate, and their stamps follow it).
+    * Uneven stamps — steps that differ from the median step, or stamps that stray from a
+      straight line, by more than a quarter interval and 1 ms (Matroska rounds them to 1 ms,
+      so its steps are the floor or the ceiling of the interval) — mean dropped frames or a
+      varying rate: ``t_s`` (one frame every 1/fps) is then off, and the note says by how
+      much.
+    * Even stamps that the declared rate does not explain (they drift from one frame every
+      1/fps by more than the stamps' rounding and a quarter frame; seen in WMV: 1000 fps
+      declared for 2 ms stamps) give their own rate instead, where they span at least 100 ms
+      (the rate then good to 1 %); over a shorter span, or with the rate given (``--fps``:
+      high-speed cameras store a playback rate, and their stamps follow it), only a note
+      (none when given).
     """
     if len(stamps_ms) < 6:
         return fps, ""
@@ -426,22 +452,31 @@ def _check_frame_times(stamps_ms: dict, fps: float, given: bool) -> tuple[float,
     off = t - (a + b * i)
     steps = np.diff(t)[np.diff(i) == 1]
     med = float(np.median(steps)) if steps.size else b
-    # (stamps rounded to whole ms step by floor or ceil of the interval: at most 1 ms apart)
     tol = max(0.25 * b, 1.0) + 1e-6
     n_odd = int(np.sum(np.abs(steps - med) > tol))
-    if n_odd or float(np.max(np.abs(off))) > max(0.25 * b, 1.0) + 1e-6:
-        # the frames' own times against one frame every 1/fps
-        lag = (t - t[0]) - (i - i[0]) * 1000.0 / fps
-        return fps, (f"the container's frame time stamps are uneven ({n_odd} of {steps.size} "
-                     f"steps differ from {med:.4g} ms): frames were dropped or the rate "
-                     f"varies; t_s assumes one frame every {1000.0 / fps:.4g} ms and is off by "
+    dt = 1000.0 / fps
+    lag = (t - t[0]) - (i - i[0]) * dt  # the frames' own times against one every 1/fps
+    if n_odd or float(np.max(np.abs(off))) > tol:
+        if given and not n_odd:
+            return fps, ""  # (a steady drift against a rate given on purpose)
+        how = (f"uneven ({n_odd} of {steps.size} steps differ from {med:.4g} ms)" if n_odd
+               else f"not steady (up to {float(np.max(np.abs(off))):.3g} ms off a steady "
+                    f"rate)")
+        return fps, (f"the container's frame time stamps are {how}: frames were dropped or "
+                     f"the rate varies; t_s assumes one frame every {dt:.4g} ms and is off by "
                      f"up to {float(np.max(np.abs(lag))):.3g} ms — check the recording")
+    whole_ms = bool(np.all(np.abs(t - np.round(t)) < 1e-6))
+    rounding = 1.0 if whole_ms else 0.0
+    if given or float(np.ptp(lag)) <= rounding + 0.25 * dt + 1e-6:
+        return fps, ""
     rate = 1000.0 / b
-    if not given and abs(rate - fps) > 0.01 * fps:
+    if float(t[-1] - t[0]) >= 100.0 * max(rounding, 1.0):
         return rate, (f"the container's frame rate ({fps:.6g} fps) disagrees with its frame "
                       f"time stamps (one every {b:.4g} ms): {rate:.6g} fps used; give --fps "
                       f"to set it")
-    return fps, ""
+    return fps, (f"the container's frame rate ({fps:.6g} fps) may disagree with its frame time "
+                 f"stamps (about one every {b:.3g} ms, {rate:.4g} fps, over too short a span to "
+                 f"tell): {fps:.6g} fps used; give --fps to set it")
 
 
 def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
@@ -581,10 +616,19 @@ class _LastFrame(threading.Thread):
     def run(self) -> None:
         start, stop = self.start_, self.stop_
         try:
+            tried = set()
             for frac in (1.0, 0.9, 0.75, 0.5, 0.25):
                 i = start + int(round(frac * (stop - 1 - start)))
+                end = getattr(self.frames, "known_end", None)
+                if end is not None and i >= end and end - 1 not in tried:
+                    # the stream was found to end earlier (a frame count declared too high):
+                    # its last frame rather than fractions of a range it does not have
+                    i = end - 1
                 if i <= start:
                     break
+                if i in tried:
+                    continue
+                tried.add(i)
                 try:
                     self.img, self.i = self.frames[i], i
                     break

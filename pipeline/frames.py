@@ -26,6 +26,9 @@ import numpy as np
 
 from .errors import InputError
 
+#: elementary streams (no container): no frame rate stored
+RAW_STREAM_SUFFIXES = (".h264", ".264", ".avc", ".h265", ".265", ".hevc", ".mjpeg", ".mjpg",
+                       ".m2v", ".mpv")
 VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".wmv", ".mpg", ".mpeg", ".webm")
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg", ".pgm", ".ppm")
 
@@ -178,7 +181,7 @@ def _range_of(y: np.ndarray, grey0: np.ndarray) -> str | None:
     """Which of :data:`LUMA_MAPS` turns the 8-bit luma plane ``y`` into ``grey0`` (the BGR
     path's grey), from the slope of grey against luma (every 8th row): 1 for full range,
     255/219 for limited range; None (use the BGR path) where it is neither. A frame too flat
-    for a slope (standard deviation below 2 levels) takes the map nearer to ``grey0`` (ties:
+    for a slope (standard deviation below half a level) takes the map nearer to ``grey0`` (ties:
     full). The smaller mean difference alone picked "full" for limited-range mid-grey
     footage, where the two maps nearly agree (input audit: contrast x0.85, RMS 0.42 px
     against 0.36)."""
@@ -188,7 +191,7 @@ def _range_of(y: np.ndarray, grey0: np.ndarray) -> str | None:
     gs = grey0[::8].astype(np.float32).ravel()
     ys -= ys.mean()
     var = float(ys @ ys) / ys.size
-    if var < 4.0:
+    if var < 0.25:
         diff = [float(cv2.mean(cv2.absdiff(_map_luma(y, how), grey0))[0]) for how in LUMA_MAPS]
         return LUMA_MAPS[int(np.argmin(diff))]
     slope = float(ys @ (gs - gs.mean())) / ys.size / var
@@ -292,6 +295,8 @@ class FrameSequence(Sequence):
     unreadable: Mapping[int, str] = MappingProxyType({})
     #: whether each frame is a file of its own (a bad one does not spoil the next)
     _separate_files: bool = False
+    #: what a stop part-way may mean, for the message
+    _stop_hint: str = ""
 
     # -- subclass API
     def _n(self) -> int:
@@ -300,7 +305,9 @@ class FrameSequence(Sequence):
     def _get(self, i: int) -> np.ndarray:
         raise NotImplementedError
 
-    def _iter_from(self, start: int, stop: int) -> Iterator[tuple[int, np.ndarray]]:
+    def _iter_from(self, start: int, stop: int,
+                   to_end: bool = False) -> Iterator[tuple[int, np.ndarray]]:
+        # (``to_end``: the caller gave no stop; a source whose count may be low reads on)
         for i in range(start, stop):
             yield i, self._get(i)
 
@@ -340,11 +347,17 @@ class FrameSequence(Sequence):
         later frames depend on the damaged one)."""
         if unreadable not in ("stop", "keep"):
             raise ValueError(f"unreadable must be 'stop' or 'keep', not {unreadable!r}")
+        stop_arg = stop
         stop = len(self) if stop is None else min(int(stop), len(self))
         self.stopped_at, self.stop_reason = None, ""
         self.unreadable = {}
         keep = unreadable == "keep" and self._separate_files
-        src = self._iter_from(int(start), stop)
+        # (no stop given: a source may read on past a frame count found too low; a subclass
+        # written without ``to_end`` is called as before)
+        try:
+            src = self._iter_from(int(start), stop, to_end=stop_arg is None)
+        except TypeError:
+            src = self._iter_from(int(start), stop)
         if prefetch <= 0:
             yield from self._guarded(src, stop, keep)
             return
@@ -404,17 +417,13 @@ class FrameSequence(Sequence):
                 continue
             if img is None:
                 self.stopped_at = i
-                self.stop_reason = (f"frame {i} could not be decoded (the file is damaged or "
-                                    "truncated there, or its container declares more frames "
-                                    "than it holds)")
+                self.stop_reason = f"frame {i} could not be read{self._stop_hint}"
                 return
             expect = i + 1
             yield i, img
         if expect is not None and expect < stop and self.stopped_at is None:
             self.stopped_at = expect
-            self.stop_reason = (f"no frame readable after frame {expect - 1}: the file is "
-                                "truncated there, or its container declares more frames "
-                                "than it holds")
+            self.stop_reason = f"no frame readable after frame {expect - 1}{self._stop_hint}"
 
     def close(self) -> None:
         """Release the underlying reader (idempotent)."""
@@ -439,6 +448,7 @@ class FrameView(FrameSequence):
         self.parent, self.indices = parent, list(indices)
         self.path, self.fps, self.frame_shape = parent.path, parent.fps, parent.frame_shape
         self.grey_source = parent.grey_source
+        self._separate_files = parent._separate_files
 
     def _n(self) -> int:
         return len(self.indices)
@@ -446,15 +456,26 @@ class FrameView(FrameSequence):
     def _get(self, i: int) -> np.ndarray:
         return self.parent[self.indices[i]]
 
-    def _iter_from(self, start, stop):
+    def _iter_from(self, start, stop, to_end=False):
         idx = self.indices[start:stop]
         contiguous = idx and idx == list(range(idx[0], idx[0] + len(idx)))
         if contiguous:
-            for j, (_, img) in enumerate(self.parent._iter_from(idx[0], idx[-1] + 1)):
+            # (exactly the view's frames: the parent does not read past them)
+            for j, (k, img) in enumerate(self.parent._iter_from(idx[0], idx[-1] + 1)):
+                if j >= len(idx):
+                    return
+                if img is None and k in self.parent.unreadable:
+                    self.unreadable[start + j] = self.parent.unreadable[k]
                 yield start + j, img
         else:
             for j, k in enumerate(idx):
-                yield start + j, self.parent[k]
+                try:
+                    yield start + j, self.parent[k]
+                except InputError as exc:
+                    if not self._separate_files:
+                        raise
+                    self.unreadable[start + j] = exc.what
+                    yield start + j, None
 
     @property
     def source_indices(self) -> list[int]:
@@ -524,6 +545,9 @@ class VideoFrames(FrameSequence):
         would keep 8 bits) or "BGR -> grey (cv2.cvtColor)".
     """
 
+    _stop_hint = (" (the file is damaged or truncated there, or its container declares more "
+                  "frames than it holds)")
+
     def __init__(self, path, fps: float | None = None, grey: str = "auto"):
         import cv2
 
@@ -570,10 +594,13 @@ class VideoFrames(FrameSequence):
         if self._luma is None and self._first.dtype == np.uint8 and int(self._first.max()) < 32:
             self.dark_note = (f"frame 0 is nearly black (grey levels up to "
                               f"{int(self._first.max())} of 255 through OpenCV's 8-bit BGR "
-                              f"path): 10-16-bit data in a 16-bit stream? try --grey auto, or "
-                              f"export the frames as 16-bit tiff")
+                              f"path): 10-16-bit data in a 16-bit stream? "
+                              + ("try --grey auto, or " if grey == "bgr" else "")
+                              + "export the frames as 16-bit tiff")
         #: the container's presentation time (ms) of each frame read in order, by index
         self.timestamps_ms: dict[int, float] = {}
+        #: the frame count found by decoding to the stream's end, where it is known
+        self.known_end: int | None = None
         # seeking is trusted until a seek lands elsewhere (elementary streams, stream-written
         # Matroska and MPEG-TS files seek to frame 0 or nowhere while saying they succeeded)
         self._seekable = True
@@ -597,9 +624,9 @@ class VideoFrames(FrameSequence):
         self.fps_note = ""
         #: a doubt about the container's frame rate ("" if none)
         self.rate_note = ""
-        if self.container_fps == 25.0 and self.count_note:
-            # an elementary stream (raw .h264 / .mjpeg ...) stores neither a frame count nor
-            # a rate: 25 is FFmpeg's default, not the recording's
+        if self.container_fps == 25.0 and self.path.suffix.lower() in RAW_STREAM_SUFFIXES:
+            # an elementary stream (raw .h264 / .mjpeg ...) stores no rate: 25 is FFmpeg's
+            # default, not the recording's (a stream-written .mkv at 25 fps stores its own)
             self.container_fps = None
             self.fps_note = "the stream stores no frame rate (25 fps is FFmpeg's default)"
         avi = _avi_header_rates(self.path)
@@ -614,6 +641,7 @@ class VideoFrames(FrameSequence):
                                   f"{main:.6g} fps, stream header {stream:.6g} fps (the one "
                                   f"used; ffmpeg writes at most 600 there): give --fps")
         self.fps = float(fps) if fps is not None else self.container_fps
+        self.fps_source = "given" if fps is not None else "from the container"
         self._lock = threading.Lock()
 
     def _n(self) -> int:
@@ -647,21 +675,26 @@ class VideoFrames(FrameSequence):
             at = 0
         while at < i and self._cap.grab():
             at += 1
+        if at < i:  # the stream ends at frame ``at``: later frames are not looked for again
+            self.known_end = at if self.known_end is None else min(self.known_end, at)
         self._pos = i  # (a stream that ended first: the next read fails, as it should)
 
-    def _read_at(self, i: int) -> np.ndarray | None:
+    def _read_at(self, i: int, stamp: bool = False) -> np.ndarray | None:
         """Frame ``i`` (None if it cannot be decoded). A seek that said it succeeded and
-        gave no frame is tried again by decoding from the start (MPEG-TS)."""
+        gave no frame is tried again by decoding from the start (MPEG-TS). ``stamp``: keep its
+        time stamp (sequential reading only: a seek may land on another frame)."""
+        if self.known_end is not None and i >= self.known_end:
+            return None
         sought = i != self._pos
         self._seek(i)
-        img = self._read()
+        img = self._read(stamp)
         if img is None and sought and self._seekable and 0 < i < self._n_frames:
             self._seekable = False
             self._walk_to(i, -1)
-            img = self._read()
+            img = self._read(stamp)
         return img
 
-    def _read(self) -> np.ndarray | None:
+    def _read(self, stamp: bool = True) -> np.ndarray | None:
         self._pos += 1
         if self._ahead is not None:
             img, self._ahead = self._ahead, None
@@ -669,7 +702,8 @@ class VideoFrames(FrameSequence):
         ok, img = self._cap.read()
         if not ok or img is None:
             return None
-        self.timestamps_ms[self._pos - 1] = self._cap.get(_POS_MSEC)
+        if stamp:
+            self.timestamps_ms[self._pos - 1] = self._cap.get(_POS_MSEC)
         return _to_grey(img) if self._luma is None else _map_luma(img, self._luma)
 
     def _get(self, i: int) -> np.ndarray:
@@ -682,14 +716,14 @@ class VideoFrames(FrameSequence):
                              where=str(self.path))
         return img
 
-    def _iter_from(self, start, stop):
+    def _iter_from(self, start, stop, to_end=False):
         with self._lock:
             i = start
             if i == 0 and i < stop:
                 yield 0, self._first.copy()
                 i = 1
             if i < stop:
-                img = self._read_at(i)  # (a seek that failed is retried here)
+                img = self._read_at(i, stamp=True)  # (a seek that failed is retried here)
                 yield i, img
                 if img is None:
                     return
@@ -700,7 +734,7 @@ class VideoFrames(FrameSequence):
                     if img is None:
                         return
                     i += 1
-            if stop == self._n_frames and not self._count_checked:
+            if to_end and stop == self._n_frames and not self._count_checked:
                 # read to the declared end: a container that declares too few frames (seen:
                 # NUT, Matroska with a changed frame size) has more, read on to the real end
                 self._count_checked = True
@@ -757,10 +791,18 @@ class VideoFrames(FrameSequence):
         return out
 
     def close(self) -> None:
-        cap = getattr(self, "_cap", None)
-        if cap is not None:
-            cap.release()
-            self._cap = None
+        lock = getattr(self, "_lock", None)
+        # (a reader still decoding, e.g. a long walk through an unseekable stream, finishes
+        # its frame first; after 10 s the capture is released regardless)
+        held = lock.acquire(timeout=10.0) if lock is not None else False
+        try:
+            cap = getattr(self, "_cap", None)
+            if cap is not None:
+                cap.release()
+                self._cap = None
+        finally:
+            if held:
+                lock.release()
 
 
 class ImageFolderFrames(FrameSequence):
@@ -831,7 +873,7 @@ class ImageFolderFrames(FrameSequence):
                              where=str(self.files[i]))
         return img
 
-    def _iter_from(self, start, stop):
+    def _iter_from(self, start, stop, to_end=False):
         # (a None is yielded and the files after it are read on: iter_frames decides whether
         # to stop there or to keep going)
         for i in range(start, stop):
@@ -868,47 +910,81 @@ def _level_map(first: np.ndarray) -> tuple[float, float]:
     """``(lo, scale)`` mapping the grey levels of float or signed-integer frames onto uint16
     (``(v - lo) * scale``, clipped), fixed by the first frame for the whole sequence: frames
     scaled one by one (each by its own maximum) would change brightness with a glint. Floats
-    in 0..1 take the usual 0..65535; anything else keeps the first frame's range in the lower
-    half (a brighter later frame clips only above twice its top), from 0 or from its minimum
-    if negative (background-subtracted frames)."""
+    in 0..1 take 0..32767 (1.0 at half the range); anything else keeps the first frame's range
+    in the lower half; so a brighter later frame clips only above twice its top. The range
+    starts at 0, or at the minimum if negative (background-subtracted frames)."""
     v = np.asarray(first, dtype=np.float64)
     v = v[np.isfinite(v)]
     if not v.size:
         return 0.0, 1.0
     lo, hi = min(float(v.min()), 0.0), float(v.max())
     if first.dtype.kind == "f" and lo >= 0.0 and hi <= 1.0:
-        return 0.0, 65535.0
+        return 0.0, 32767.5  # (twice the range kept free, as below: a lamp brighter later)
     return lo, (32767.5 / (hi - lo) if hi > lo else 1.0)
+
+
+def _frame_numbers(files: list[Path]) -> list[tuple[tuple, int]] | None:
+    """``(name pattern, frame number)`` per file, or None where the names carry no number.
+
+    A name is split into its digit runs; the pattern is the name with the frame number's run
+    taken out. Among names of the same shape (same text between the runs), the run that
+    varies is the frame number (``frame_000001_cam1.png``: the first; a run that also varies
+    but takes fewer values, such as a camera index, stays in the pattern)."""
+    import re
+
+    parts = [re.split(r"(\d+)", p.name) for p in files]
+    shapes: dict[tuple, list[int]] = {}
+    for k, t in enumerate(parts):
+        if len(t) < 2:
+            return None
+        shapes.setdefault(tuple(t[0::2]), []).append(k)
+    out: list = [None] * len(files)
+    for shape, ks in shapes.items():
+        runs = np.array([[int(x) for x in parts[k][1::2]] for k in ks])
+        n_values = [len(set(col.tolist())) for col in runs.T]
+        j = int(np.argmax(n_values))  # (ties: the first)
+        for k, row in zip(ks, runs.tolist(), strict=True):
+            pattern = (shape, tuple(v for q, v in enumerate(row) if q != j))
+            out[k] = (pattern, row[j])
+    return out
 
 
 def _check_numbering(files: list[Path], folder: Path) -> None:
     """Frame files numbered ``<prefix><n><suffix>`` must be evenly numbered: frame times are
     the files' positions / fps, so missing files would silently shift every later time.
 
-    * A number that two files share (``frame_0001.png`` and ``frame_0001.jpg``; two cameras'
-      ``cam1_0001`` / ``cam2_0001``) is an error: two image sets are in the folder.
-    * Within one prefix and suffix, the steps between numbers must all be equal. They are
-      checked where they look like a frame counter (every step a whole multiple of the median
-      step: dropped frames, however many) or where at least 90 % of them are equal; numbers
-      that are not frame counters (time stamps with jitter) are left alone.
-    """
-    import re
+    * A frame number that files of two patterns share (``frame_0001.png`` and
+      ``frame_0001.jpg``; ``cam1_0001`` and ``cam2_0001``) is an error: two image sets are in
+      the folder. Patterns with numbers of their own (png files, then tif files) are one set.
+    * Within one pattern, the steps between numbers must all be equal. They are checked where
+      they look like a frame counter (every step a whole multiple of the median step: dropped
+      frames, however many) or where at least 90 % of them are equal; numbers that are not
+      frame counters (time stamps with jitter) are left alone.
 
-    m = [re.fullmatch(r"(.*?)(\d+)(\D*)", p.name) for p in files]
-    if len(files) < 3 or not all(m):
+    The frame number of a name is its varying digit run (:func:`_frame_numbers`).
+    """
+    if len(files) < 3:
         return
-    n = np.array([int(x.group(2)) for x in m])
-    if len({(x.group(1), x.group(3)) for x in m}) != 1:
-        u, first, counts = np.unique(n, return_index=True, return_counts=True)
-        if np.any(counts > 1):
-            k = int(u[np.argmax(counts > 1)])
-            names = [p.name for p, v in zip(files, n.tolist(), strict=True) if v == k]
+    nums = _frame_numbers(files)
+    if nums is None:
+        return
+    groups: dict[tuple, list[int]] = {}
+    for pattern, n in nums:
+        groups.setdefault(pattern, []).append(n)
+    if len(groups) > 1:
+        seen: dict[int, list[str]] = {}
+        for p, (_, n) in zip(files, nums, strict=True):
+            seen.setdefault(n, []).append(p.name)
+        shared = {n: v for n, v in seen.items() if len(v) > 1}
+        if shared:
+            k = min(shared)
             raise InputError(
                 f"two image sets in one folder: frame number {k} is in "
-                f"{' and '.join(names[:3])} ({int(np.sum(counts > 1))} number(s) repeated)",
+                f"{' and '.join(shared[k][:3])} ({len(shared)} number(s) shared)",
                 where=str(folder), fix="move each set (each camera, or each file format) to "
                 "a folder of its own")
         return
+    n = np.array([v for _, v in nums])
     d = np.diff(n)
     step = int(np.median(d))
     bad = np.nonzero(d != step)[0]

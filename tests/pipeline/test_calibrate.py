@@ -241,3 +241,34 @@ def test_find_pins_again_declines_when_it_cannot_follow():
     Q = P0.copy()
     Q[3] += 5.0 * r0 * (Q[3] - Q[1]) / np.linalg.norm(Q[3] - Q[1])  # only one pin "moved"
     assert cal.find_pins_again(first, Q, r0) is None
+
+
+def test_a_degenerate_pin_fit_is_no_disc_not_a_crash(monkeypatch):
+    """H33: a 5000-frame WMV ended in "internal error ZeroDivisionError": the compiled pin
+    round's circle fit divided by zero on degenerate edge points (a knife-edge case of one
+    frame's pixels, not reproducible on a crop). Such a round now finds no disc, as the
+    reference does for a singular fit."""
+    import cv2
+
+    from pipeline import calibrate as ca
+    from pipeline import detect as de
+
+    img = np.full((80, 80), 200, np.uint8)
+    cv2.circle(img, (40, 40), 10, 30, -1)
+    good = ca.refine_pin(img, (41.0, 39.0), 10.0, rounds=1)
+    assert np.hypot(*(good[0] - 40)) < 0.2
+
+    def boom(*a):
+        raise ZeroDivisionError("float division by zero")
+
+    def singular(*a):
+        raise np.linalg.LinAlgError("Singular matrix")
+
+    monkeypatch.setattr(ca, "_nb_pin_round", boom)
+    if de.USE_COMPILED:
+        c, r = ca.refine_pin(img, (41.0, 39.0), 10.0, rounds=1)
+        assert np.allclose(c, (41.0, 39.0)) and r == 10.0
+    monkeypatch.setattr(de, "USE_COMPILED", False)
+    monkeypatch.setattr(ca, "_circle_fit", singular)
+    c, r = ca.refine_pin(img, (41.0, 39.0), 10.0, rounds=1)
+    assert np.allclose(c, (41.0, 39.0)) and r == 10.0

@@ -743,3 +743,21 @@ def test_an_unreadable_frame_file_is_a_flagged_row(video, tmp_path):
     post = (truth.phase.to_numpy() == "post_t1") & t["ok"].to_numpy()
     e = t.l1_px.to_numpy()[post] - truth.l1_px.to_numpy()[post]
     assert post[bad + 1:].sum() >= 5 and np.sqrt(np.mean(e ** 2)) < 0.3
+
+
+def test_frame_times_of_a_short_clip_rounded_to_ms_keep_the_declared_rate():
+    """H33: 20 frames at 7000 fps in Matroska (stamps rounded to whole ms) were re-timed to
+    6628 fps (t_s 5 % off); the declared rate explains those stamps to within their rounding.
+    A stop that the declared count explains is no damage (no before_stop row)."""
+    from pipeline.extract import _check_frame_times, _count_explains_stop
+
+    for fps, n in ((7000.0, 20), (3000.0, 20), (7000.0, 90)):
+        ms = {k: float(round(k * 1000.0 / fps)) for k in range(1, n)}
+        assert _check_frame_times(ms, fps, given=False) == (fps, ""), fps
+    wrong = {k: 2.0 * k for k in range(1, 20)}  # 40 ms of stamps: too short to re-time
+    fps, note = _check_frame_times(wrong, 1000.0, given=False)
+    assert fps == 1000.0 and "too short a span" in note
+    assert _count_explains_stop(21, 20, 7000.0, 7000.0)  # an estimate one frame long
+    assert _count_explains_stop(92, 90, 2000.0, 2000.0)  # ... from a duration in whole ms
+    assert _count_explains_stop(180, 90, 500.0, 1000.0)  # counted at the wrong rate
+    assert not _count_explains_stop(90, 54, 500.0, 500.0)  # truncated

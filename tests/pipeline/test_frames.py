@@ -532,6 +532,11 @@ def test_luma_range_is_told_by_the_slope_not_the_smaller_difference():
     assert _range_of(y, y) == "full"
     assert _range_of(y, _map_luma(y, "limited")) == "limited"
     assert _range_of(y, (0.5 * y + 60).astype(np.uint8)) is None  # neither: the BGR path
+    # H33: films in the blue channel only (luma std 1.75 levels, slope 1.12) had been taken
+    # for too flat and read as full range: neither map, the BGR path
+    faint = np.clip(113 + rng.normal(0, 1.75, (96, 128)), 0, 255).astype(np.uint8)
+    assert _range_of(faint, np.clip(1.12 * (faint.astype(float) - 113) + 113, 0, 255)
+                     .astype(np.uint8)) is None
     flat = np.full((96, 128), 60, np.uint8)  # too flat for a slope: the nearer map
     assert _range_of(flat, flat) == "full"
     assert _range_of(flat, _map_luma(flat, "limited")) == "limited"
@@ -563,3 +568,50 @@ def test_avi_headers_that_disagree_on_the_rate_are_said(tmp_path):
     v = VideoFrames(zero)
     assert v.fps is None and "dwRate 0" in v.fps_note
     v.close()
+
+
+def test_frame_numbers_are_the_varying_digit_run(tmp_path):
+    """H33: frame_000001_cam1.png, img_0001_8bit.png and shot_00001_20231212.png were refused
+    as 'two image sets' (the last digit run, the same in every name, was taken as the frame
+    number). Two cameras' frames in one folder still are."""
+    img = np.full((20, 30), 100, np.uint8)
+    for name in ("frame_{:06d}_cam1.png", "img_{:04d}_8bit.png", "shot_{:05d}_20231212.png"):
+        d = tmp_path / name[:4]
+        d.mkdir()
+        for i in range(12):
+            cv2.imwrite(str(d / name.format(i)), img)
+        assert len(open_frames(d, fps=10.0)) == 12
+    two = tmp_path / "two_cams"
+    two.mkdir()
+    for cam in (1, 2):
+        for i in range(12):
+            cv2.imwrite(str(two / f"cam{cam}_{i:04d}.png"), img)
+    with pytest.raises(InputError, match="two image sets"):
+        open_frames(two, fps=10.0)
+    gap = tmp_path / "gap_cam"
+    gap.mkdir()
+    for i in list(range(6)) + list(range(8, 14)):
+        cv2.imwrite(str(gap / f"frame_{i:06d}_cam1.png"), img)
+    with pytest.raises(InputError, match="not evenly numbered"):
+        open_frames(gap, fps=10.0)
+
+
+def test_views_read_exactly_their_frames(tmp_path):
+    """H33: a slice of a video whose count was extended read past its end (v[:89] gave 90
+    frames); a slice of a folder stopped at an unreadable file instead of keeping it."""
+    path = tmp_path / "v.avi"
+    _write_video(path, n=20)
+    fr = VideoFrames(path)
+    fr._n_frames = 15
+    assert [k for k, _ in fr[:15].iter_frames(prefetch=0)] == list(range(15))
+    assert [k for k, _ in fr[5:15].iter_frames(prefetch=4)] == list(range(10))
+    fr.close()
+    d = tmp_path / "f"
+    d.mkdir()
+    for i in range(8):
+        cv2.imwrite(str(d / f"f_{i:03d}.png"), np.full((20, 30), 10 * i, np.uint8))
+    (d / "f_004.png").write_bytes(b"broken")
+    view = open_frames(d, fps=10.0)[2:8]
+    got = list(view.iter_frames(prefetch=0, unreadable="keep"))
+    assert [k for k, img in got if img is None] == [2] and len(got) == 6
+    assert "not a readable image" in view.unreadable[2]
