@@ -305,6 +305,10 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         for note in (getattr(frames, "count_note", ""), getattr(frames, "dark_note", "")):
             if note:
                 warnings.append(note)
+        stray = getattr(frames, "ignored", [])
+        if stray:
+            warnings.append(f"{len(stray)} file(s) not named like the frames were left out: "
+                            + ", ".join(p.name for p in stray))
         if not fps_given and getattr(frames, "rate_note", ""):
             warnings.append(frames.rate_note)
         fps_declared = fps
@@ -392,6 +396,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         "n_frames_expected": int(stop - start),
         "first_frame": int(start), "stopped_at": stopped_at, "stop_reason": stop_reason,
         "unreadable_frames": {str(k): v for k, v in unreadable.items()},
+        "ignored_files": [p.name for p in getattr(frames, "ignored", [])],
         "n_ok": n_ok, "pins_px": cal.pins_px.tolist() if cal.has_pins else None,
         "pins_m": cal.pins_m().tolist() if cal.has_pins else None,
         "pin_names": ["left-bottom", "left-top", "right-bottom", "right-top"],

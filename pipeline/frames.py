@@ -837,6 +837,10 @@ class ImageFolderFrames(FrameSequence):
         self._level_map = None  # (float and signed frames: one map for all, see _level_map)
         self._separate_files = True
         self.unreadable = {}
+        #: files of the folder left out: not named like the frames (see _stray_files)
+        self.ignored = _stray_files(self.files)
+        if self.ignored:
+            self.files = [p for p in self.files if p not in self.ignored]
         _check_numbering(self.files, self.path)
         self.grey_source = "image files (colour converted with cv2.cvtColor)"
         self.fps = float(fps) if fps is not None else None
@@ -933,10 +937,10 @@ def _frame_numbers(files: list[Path]) -> list[tuple[tuple, int]] | None:
     import re
 
     parts = [re.split(r"(\d+)", p.name) for p in files]
+    if any(len(t) < 2 for t in parts):
+        return None
     shapes: dict[tuple, list[int]] = {}
     for k, t in enumerate(parts):
-        if len(t) < 2:
-            return None
         shapes.setdefault(tuple(t[0::2]), []).append(k)
     out: list = [None] * len(files)
     for shape, ks in shapes.items():
@@ -947,6 +951,27 @@ def _frame_numbers(files: list[Path]) -> list[tuple[tuple, int]] | None:
             pattern = (shape, tuple(v for q, v in enumerate(row) if q != j))
             out[k] = (pattern, row[j])
     return out
+
+
+def _stray_files(files: list[Path]) -> list[Path]:
+    """Image files that are not named like the frames: where at least 90 % of the files (and
+    all but at most 3) share one name shape (the text around their digit runs,
+    ``frame_000123.png``), the others (``readme.png``, ``background.png``, ``scale_bar.tif``
+    beside the frames). A stray image sorted among the frames would shift every time by a
+    frame, or be taken for frame 0."""
+    import re
+
+    if len(files) < 10:
+        return []
+    shapes: dict[tuple, list[Path]] = {}
+    for p in files:
+        t = re.split(r"(\d+)", p.name)
+        shapes.setdefault(tuple(t[0::2]) if len(t) > 1 else ("", p.name), []).append(p)
+    main = max(shapes.values(), key=len)
+    rest = [p for p in files if p not in set(main)]
+    if rest and len(main) >= 0.9 * len(files) and len(rest) <= 3:
+        return rest
+    return []
 
 
 def _check_numbering(files: list[Path], folder: Path) -> None:

@@ -615,3 +615,23 @@ def test_views_read_exactly_their_frames(tmp_path):
     got = list(view.iter_frames(prefetch=0, unreadable="keep"))
     assert [k for k, img in got if img is None] == [2] and len(got) == 6
     assert "not a readable image" in view.unreadable[2]
+
+
+def test_files_not_named_like_the_frames_are_left_out(tmp_path):
+    """H32/H33: a stray readme.png became an extra 'frame'; a readable background.png sorted
+    before frame_0000.png would have been taken for frame 0 and shifted every time by one."""
+    for i in range(20):
+        cv2.imwrite(str(tmp_path / f"frame_{i:04d}.png"), np.full((20, 30), 5 * i, np.uint8))
+    cv2.imwrite(str(tmp_path / "background.png"), np.full((20, 30), 255, np.uint8))
+    (tmp_path / "readme.png").write_bytes(b"notes")
+    fr = open_frames(tmp_path, fps=10.0)
+    assert len(fr) == 20 and int(fr[0][0, 0]) == 0
+    assert sorted(p.name for p in fr.ignored) == ["background.png", "readme.png"]
+    # two formats half and half are one sequence, not strays
+    mixed = tmp_path / "mixed"
+    mixed.mkdir()
+    for i in range(20):
+        cv2.imwrite(str(mixed / f"frame_{i:04d}.{'png' if i < 10 else 'tif'}"),
+                    np.full((20, 30), 5 * i, np.uint8))
+    fr2 = open_frames(mixed, fps=10.0)
+    assert len(fr2) == 20 and fr2.ignored == []
