@@ -441,27 +441,26 @@ def test_folder_with_two_image_sets_or_frequent_gaps_is_refused(tmp_path):
     """H32: png + jpg copies of the same frames interleaved into 180 frames at double rate
     (T1 10 frames off, RMS 87 px), and every 9th frame missing (10 of 79 steps) passed the
     old 10 % gap rule (RMS 13 px, times 10 % off), both silently."""
-    img = np.full((40, 50), 128, np.uint8)
-    dup = tmp_path / "dup"
-    dup.mkdir()
-    for i in range(10):
-        cv2.imwrite(str(dup / f"frame_{i:04d}.png"), img)
-        cv2.imwrite(str(dup / f"frame_{i:04d}.jpg"), img)
+    dup = _folder(tmp_path / "dup", [f"frame_{i:04d}.{e}" for i in range(10)
+                                      for e in ("png", "jpg")])
     with pytest.raises(InputError, match="two image sets in one folder: frame number 0"):
         open_frames(dup, fps=100.0)
-    gaps = tmp_path / "gaps"
-    gaps.mkdir()
-    for i in range(90):
-        if i % 9 != 5:
-            cv2.imwrite(str(gaps / f"frame_{i:04d}.png"), img)
+    gaps = _folder(tmp_path / "gaps", [f"frame_{i:04d}.png" for i in range(90) if i % 9 != 5])
     with pytest.raises(InputError, match="not evenly numbered"):
         open_frames(gaps, fps=100.0)
     # two formats one after the other (no number repeated) stay accepted
-    mixed = tmp_path / "mixed"
-    mixed.mkdir()
-    for i in range(10):
-        cv2.imwrite(str(mixed / f"frame_{i:04d}.{'png' if i < 5 else 'tif'}"), img)
+    mixed = _folder(tmp_path / "mixed", [f"frame_{i:04d}.{'png' if i < 5 else 'tif'}"
+                                         for i in range(10)])
     assert len(open_frames(mixed, fps=100.0)) == 10
+
+
+def _folder(path, names, img=None):
+    """A folder of the same small grey image under each of ``names``."""
+    path.mkdir()
+    img = np.full((40, 50), 128, np.uint8) if img is None else img
+    for name in names:
+        cv2.imwrite(str(path / name), img)
+    return path
 
 
 def test_an_unreadable_file_in_a_folder_is_skipped_when_asked(tmp_path):
@@ -574,24 +573,15 @@ def test_frame_numbers_are_the_varying_digit_run(tmp_path):
     """H33: frame_000001_cam1.png, img_0001_8bit.png and shot_00001_20231212.png were refused
     as 'two image sets' (the last digit run, the same in every name, was taken as the frame
     number). Two cameras' frames in one folder still are."""
-    img = np.full((20, 30), 100, np.uint8)
     for name in ("frame_{:06d}_cam1.png", "img_{:04d}_8bit.png", "shot_{:05d}_20231212.png"):
-        d = tmp_path / name[:4]
-        d.mkdir()
-        for i in range(12):
-            cv2.imwrite(str(d / name.format(i)), img)
+        d = _folder(tmp_path / name[:4], [name.format(i) for i in range(12)])
         assert len(open_frames(d, fps=10.0)) == 12
-    two = tmp_path / "two_cams"
-    two.mkdir()
-    for cam in (1, 2):
-        for i in range(12):
-            cv2.imwrite(str(two / f"cam{cam}_{i:04d}.png"), img)
+    two = _folder(tmp_path / "two_cams", [f"cam{c}_{i:04d}.png" for c in (1, 2)
+                                          for i in range(12)])
     with pytest.raises(InputError, match="two image sets"):
         open_frames(two, fps=10.0)
-    gap = tmp_path / "gap_cam"
-    gap.mkdir()
-    for i in list(range(6)) + list(range(8, 14)):
-        cv2.imwrite(str(gap / f"frame_{i:06d}_cam1.png"), img)
+    gap = _folder(tmp_path / "gap_cam", [f"frame_{i:06d}_cam1.png"
+                                         for i in list(range(6)) + list(range(8, 14))])
     with pytest.raises(InputError, match="not evenly numbered"):
         open_frames(gap, fps=10.0)
 
