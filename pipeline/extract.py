@@ -312,7 +312,14 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         if not fps_given and getattr(frames, "rate_note", ""):
             warnings.append(frames.rate_note)
         fps_declared = fps
-        fps, note = _check_frame_times(getattr(frames, "timestamps_ms", {}), fps, fps_given)
+        stamps = dict(getattr(frames, "timestamps_ms", {}))
+        fps, note = _check_frame_times(stamps, fps, fps_given)
+        # uneven stamps (frames dropped): the frames' own times, not one every 1/fps
+        clock = (_stamp_clock(stamps, fps, getattr(frames, "container_fps", None))
+                 if note.startswith("the container's frame time stamps are uneven") else None)
+        if clock is not None:
+            note = note.split("; t_s assumes")[0] + ("; t_s is taken from the time stamps (the "
+                                                     "frames' own times)")
         fps_source = ("given" if fps_given else "from the container's time stamps"
                       if fps != fps_declared else getattr(frames, "fps_source", "given"))
         if note:
@@ -361,10 +368,11 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
             raise InputError(f"no T1 found ({exc})", where=src,
                              fix="give the frame of the T1 with --t1-frame N (negative if it "
                              "happened before the first frame)") from None
-    t1_time_s = t1.time_frames / fps
+    t1_time_s = (t1.time_frames / fps if clock is None
+                 else float(clock(t1.time_frames) - clock(0.0)))
     # --- table
     table = _build_table(idxs, rows_det, pins_flags, cal, fps, t1,
-                         None if count_off else stopped_at)
+                         None if count_off else stopped_at, clock)
     n_ok = int(table["ok"].sum())
     msg = (f"{len(table)} frames read at {fps:.6g} fps ({fps_source}), {n_ok} with l1; T1 at "
            f"frame {t1.frame} ({t1.method}, t = {t1_time_s:.6g} s from frame 0)")
@@ -428,22 +436,55 @@ def _count_explains_stop(declared: int, stopped_at: int, fps: float,
             or abs(declared * fps / fps_declared - stopped_at) <= slack)
 
 
+def _stamp_clock(stamps_ms: dict, fps: float, container_fps: float | None):
+    """Frame index (may be fractional) -> time (s) from the container's time stamps
+    (``{index: ms}``): linear between stamped frames, one frame every 1/fps beyond them. Stamps
+    follow the container's rate; with another rate given (``--fps``: a playback-rate
+    container) they are scaled by container / given rate. None with fewer than 2 stamps."""
+    if len(stamps_ms) < 2:
+        return None
+    k = np.array(sorted(stamps_ms), dtype=float)
+    scale = (container_fps / fps) if container_fps else 1.0
+    t = np.array([stamps_ms[int(j)] for j in k], dtype=float) * 1e-3 * scale
+    dt = 1.0 / fps
+
+    def clock(x):
+        x = np.asarray(x, dtype=float)
+        out = np.interp(x, k, t)
+        out = np.where(x < k[0], t[0] - (k[0] - x) * dt, out)
+        return np.where(x > k[-1], t[-1] + (x - k[-1]) * dt, out)
+
+    return clock
+
+
+def _fits_interval(steps: np.ndarray, dt: float, whole_ms: bool) -> np.ndarray:
+    """Which time-stamp steps (ms) are one frame interval ``dt`` (ms) apart: within a quarter
+    interval, or, for stamps rounded to whole ms (Matroska), the floor or the ceiling of
+    ``dt`` (600 fps: steps of 1 and 2 ms; 1000 fps: 1 ms only, so a 2 ms step is a frame
+    dropped)."""
+    ok = np.abs(steps - dt) <= 0.25 * dt + 1e-6
+    if whole_ms:
+        ok |= (steps >= math.floor(dt + 1e-6) - 1e-6) & (steps <= math.ceil(dt - 1e-6) + 1e-6)
+    return ok
+
+
 def _check_frame_times(stamps_ms: dict, fps: float, given: bool) -> tuple[float, str]:
     """The frame rate to use and a note ("" if none), from the container's time stamps of the
     frames read in order (``{index: ms}``; AVI derives them from its rate, so they only ever
     agree with it).
 
-    * Uneven stamps — steps that differ from the median step, or stamps that stray from a
-      straight line, by more than a quarter interval and 1 ms (Matroska rounds them to 1 ms,
-      so its steps are the floor or the ceiling of the interval) — mean dropped frames or a
-      varying rate: ``t_s`` (one frame every 1/fps) is then off, and the note says by how
-      much.
-    * Even stamps that the declared rate does not explain (they drift from one frame every
-      1/fps by more than the stamps' rounding and a quarter frame; seen in WMV: 1000 fps
-      declared for 2 ms stamps) give their own rate instead, where they span at least 100 ms
-      (the rate then good to 1 %); over a shorter span, or with the rate given (``--fps``:
-      high-speed cameras store a playback rate, and their stamps follow it), only a note
-      (none when given).
+    Each step between consecutive frames' stamps is tested against the declared (or given)
+    interval 1/fps (:func:`_fits_interval`). All steps fit: nothing to say. Otherwise:
+
+    * most steps do not fit it, and all fit ONE other interval (their mean) — the declared
+      rate is wrong (seen in
+      WMV: 1000 fps declared for 2 ms stamps): that rate is used, where the stamps span at
+      least 100 ms (the rate then good to 1 %) and the rate was not given (``--fps``:
+      high-speed cameras store a playback rate, and their stamps follow it); else a note;
+    * else the stamps are uneven — frames dropped, or a varying rate: ``t_s`` (one frame every
+      1/fps) is then off, and the note says by how much (tested: every 9th frame dropped at
+      1000 fps, stamps 1 and 2 ms apart, had been taken for a rate of 889 fps: T_lambda 27 %
+      low).
     """
     if len(stamps_ms) < 6:
         return fps, ""
@@ -451,37 +492,33 @@ def _check_frame_times(stamps_ms: dict, fps: float, given: bool) -> tuple[float,
     t = np.array([stamps_ms[k] for k in sorted(stamps_ms)], dtype=float)
     if not np.all(np.isfinite(t)):
         return fps, ""
-    b, a = np.polyfit(i, t, 1)
-    if not b > 0:
+    one = np.diff(i) == 1
+    steps = np.diff(t)[one]
+    if steps.size < 5 or not float(t[-1] - t[0]) > 0:
         return fps, ""  # (no usable stamps: constant or decreasing)
-    off = t - (a + b * i)
-    steps = np.diff(t)[np.diff(i) == 1]
-    med = float(np.median(steps)) if steps.size else b
-    tol = max(0.25 * b, 1.0) + 1e-6
-    n_odd = int(np.sum(np.abs(steps - med) > tol))
-    dt = 1000.0 / fps
-    lag = (t - t[0]) - (i - i[0]) * dt  # the frames' own times against one every 1/fps
-    if n_odd or float(np.max(np.abs(off))) > tol:
-        if given and not n_odd:
-            return fps, ""  # (a steady drift against a rate given on purpose)
-        how = (f"uneven ({n_odd} of {steps.size} steps differ from {med:.4g} ms)" if n_odd
-               else f"not steady (up to {float(np.max(np.abs(off))):.3g} ms off a steady "
-                    f"rate)")
-        return fps, (f"the container's frame time stamps are {how}: frames were dropped or "
-                     f"the rate varies; t_s assumes one frame every {dt:.4g} ms and is off by "
-                     f"up to {float(np.max(np.abs(lag))):.3g} ms — check the recording")
     whole_ms = bool(np.all(np.abs(t - np.round(t)) < 1e-6))
-    rounding = 1.0 if whole_ms else 0.0
-    if given or float(np.ptp(lag)) <= rounding + 0.25 * dt + 1e-6:
+    dt = 1000.0 / fps
+    odd = ~_fits_interval(steps, dt, whole_ms)
+    if not odd.any():
         return fps, ""
-    rate = 1000.0 / b
-    if float(t[-1] - t[0]) >= 100.0 * max(rounding, 1.0):
-        return rate, (f"the container's frame rate ({fps:.6g} fps) disagrees with its frame "
-                      f"time stamps (one every {b:.4g} ms): {rate:.6g} fps used; give --fps "
-                      f"to set it")
-    return fps, (f"the container's frame rate ({fps:.6g} fps) may disagree with its frame time "
-                 f"stamps (about one every {b:.3g} ms, {rate:.4g} fps, over too short a span to "
-                 f"tell): {fps:.6g} fps used; give --fps to set it")
+    b = float(np.polyfit(i, t, 1)[0])
+    lag = (t - t[0]) - (i - i[0]) * dt  # the frames' own times against one every 1/fps
+    # (most steps one declared interval apart: the rate is right and the others are drops)
+    if b > 0 and odd.mean() > 0.5 and _fits_interval(steps, b, whole_ms).all():
+        rate = 1000.0 / b
+        if given:
+            return fps, ""
+        if float(t[-1] - t[0]) >= 100.0:
+            return rate, (f"the container's frame rate ({fps:.6g} fps) disagrees with its "
+                          f"frame time stamps (one every {b:.4g} ms): {rate:.6g} fps used; "
+                          f"give --fps to set it")
+        return fps, (f"the container's frame rate ({fps:.6g} fps) may disagree with its frame "
+                     f"time stamps (about one every {b:.3g} ms, {rate:.4g} fps, over too short "
+                     f"a span to tell): {fps:.6g} fps used; give --fps to set it")
+    return fps, (f"the container's frame time stamps are uneven ({int(odd.sum())} of "
+                 f"{steps.size} steps are not one frame of {dt:.4g} ms): frames were dropped "
+                 f"or the rate varies; t_s assumes one frame every {dt:.4g} ms and is off by "
+                 f"up to {float(np.max(np.abs(lag))):.3g} ms — check the recording")
 
 
 def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
@@ -677,7 +714,7 @@ def _prefetch(frame: np.ndarray, budget_bytes: int = 64 << 20) -> int:
     return int(min(256, max(8, budget_bytes // max(frame.nbytes, 1))))
 
 
-def _build_table(idxs, dets, pins_flags, cal, fps, t1, stopped_at=None):
+def _build_table(idxs, dets, pins_flags, cal, fps, t1, stopped_at=None, clock=None):
     """The l1 table (:data:`pipeline.l1table.L1_COLUMNS`). Besides the detections' flags:
     ``topology`` (a post-T1 frame that looks pre-T1) and ``before_stop`` (the last frame read
     before a video stopped part-way, which the decoder may have filled only in part: 2.3 px
@@ -734,6 +771,8 @@ def _build_table(idxs, dets, pins_flags, cal, fps, t1, stopped_at=None):
             fl.append("no_films")
         flags.append(";".join(dict.fromkeys(fl)))
     frame = np.asarray(idxs, dtype=int)
-    data = {"frame": frame, "t_s": frame / fps - t1.time_frames / fps, **cols, "ok": ok,
+    t_s = (frame / fps - t1.time_frames / fps if clock is None
+           else clock(frame.astype(float)) - clock(t1.time_frames))
+    data = {"frame": frame, "t_s": t_s, **cols, "ok": ok,
             "flags": flags}
     return pd.DataFrame({k: data[k] for k in L1_COLUMNS})

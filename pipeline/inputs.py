@@ -49,14 +49,17 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .errors import InputError, QualityWarning
+from .frames import RAW_STREAM_SUFFIXES
+from .frames import VIDEO_SUFFIXES as _FRAME_VIDEOS
 
 LENGTH_COLUMNS = ("l1_m", "l1_px", "l1_norm")
 #: units of a CSV's time column -> seconds
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 #: units of a CSV's length column -> metres (``px`` and ``norm`` are kept as they are)
 LENGTH_UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "um": 1e-6}
-VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".wmv", ".tif",
-                  ".tiff")
+#: inputs handed to stage one: the videos :mod:`pipeline.frames` reads (containers and raw
+#: streams; a raw stream needs ``--fps``) and TIFF files (refused there with what to do)
+VIDEO_SUFFIXES = _FRAME_VIDEOS + RAW_STREAM_SUFFIXES + (".tif", ".tiff")
 SIDECAR_KEYS = ("px_per_m", "d1_m", "d2_m", "w", "fps", "t1_frame")
 
 

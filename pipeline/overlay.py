@@ -78,8 +78,10 @@ def pick_frames(result, n: int = 6) -> list[int]:
     tab = result.table
     fr = tab["frame"].to_numpy()
     t1 = result.t1.frame if result.t1 is not None else int(fr[0])
-    post = np.nonzero(fr >= t1)[0]
-    pre = np.nonzero(fr < t1)[0]
+    # (frames whose file could not be read have nothing to show)
+    readable = ~tab["flags"].astype(str).str.contains("unreadable").to_numpy()
+    post = np.nonzero((fr >= t1) & readable)[0]
+    pre = np.nonzero((fr < t1) & readable)[0]
     picks = []
     if pre.size:
         picks.append(int(pre[-1]))
@@ -165,10 +167,12 @@ def overlay_video(frames, result, path, *, fps: float | None = None) -> Path:
             if not vw.isOpened():
                 raise RuntimeError(f"cannot write {path}")
             try:
-                for i, img in fs.iter_frames():
+                for i, img in fs.iter_frames(unreadable="keep"):
                     r = pos.get(i)
                     if r is None:
                         continue
+                    if img is None:  # an unreadable frame file: a black frame with its label
+                        img = np.zeros((h, w), np.uint8)
                     det = result.detections[r] if result.detections else None
                     vw.write(annotate(img, det, result.calibration, _label(tab.iloc[r], det)))
             finally:

@@ -334,6 +334,10 @@ def run(args: argparse.Namespace) -> int:
                 row = {"input": str(path), "name": name, "status": "failed", "message": ""}
                 try:
                     table, meta, overlay, notes = _load(path, args, work)
+                    # stage one's warnings (a video or a frame folder) on the terminal too, not
+                    # only in the report
+                    for w_ in ((meta or {}).get("stage1") or {}).get("warnings") or []:
+                        print(f"foamt1 run: {path}: warning: {w_}", file=sys.stderr)
                     d1, w = _geometry(args, meta, str(path))
                     for n_ in _plausibility_notes(table, d1, w, str(path)):
                         notes.append(n_)

@@ -66,7 +66,7 @@ def test_missing_geometry_is_a_clean_error(tmp_path, capsys):
     assert "gamma_eq" in capsys.readouterr().err
 
 
-def test_video_input_goes_through_stage_one(tmp_path, monkeypatch):
+def test_video_input_goes_through_stage_one(tmp_path, monkeypatch, capsys):
     # stage one replaced by a stand-in that writes a real stage-one table (l1table format) with
     # calibration in its sidecar: checks the hand-over (sidecar geometry, overlay, notes)
     import pipeline.extract
@@ -88,6 +88,7 @@ def test_video_input_goes_through_stage_one(tmp_path, monkeypatch):
 
     class Fake:
         message = "stand-in stage one"
+        meta = {"warnings": ["the container's frame time stamps are uneven (stand-in)"]}
 
         def write(self, path):
             return write_l1_csv(table, path, meta)
@@ -111,6 +112,8 @@ def test_video_input_goes_through_stage_one(tmp_path, monkeypatch):
     rc = main(["run", str(video), "--gamma-eq", "0.038", "--model", "ds", "--no-conf",
                "--fps", "200", "--cache-dir", "none", "-o", str(tmp_path / "out")])
     assert rc == 0
+    # stage one's warnings reach the terminal, not only the report (H34)
+    assert "warning: the container's frame time stamps are uneven" in capsys.readouterr().err
     assert calls["extract"][1]["fps"] == 200.0
     js = json.loads((tmp_path / "out" / "params.json").read_text())
     assert js["inputs"]["w"] == pytest.approx(1.6)  # from the stage-one sidecar

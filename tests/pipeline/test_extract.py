@@ -743,6 +743,15 @@ def test_an_unreadable_frame_file_is_a_flagged_row(video, tmp_path):
     post = (truth.phase.to_numpy() == "post_t1") & t["ok"].to_numpy()
     e = t.l1_px.to_numpy()[post] - truth.l1_px.to_numpy()[post]
     assert post[bad + 1:].sum() >= 5 and np.sqrt(np.mean(e ** 2)) < 0.3
+    # H34: the overlays failed (a strip frame picked at an unreadable row) or stopped there
+    from pipeline.overlay import overlay_strip, overlay_video
+
+    (d / f"frame_{k - 1:04d}.png").write_bytes(b"")  # the last file too
+    res = extract(d, fps=FPS)
+    assert res.table["flags"].iloc[-1] == "unreadable"
+    assert overlay_strip(d, res, tmp_path / "strip.png", fps=FPS).stat().st_size > 0
+    video = overlay_video(d, res, tmp_path / "ov.avi", fps=FPS)
+    assert int(cv2.VideoCapture(str(video)).get(cv2.CAP_PROP_FRAME_COUNT)) == k
 
 
 def test_frame_times_of_a_short_clip_rounded_to_ms_keep_the_declared_rate():
@@ -761,3 +770,27 @@ def test_frame_times_of_a_short_clip_rounded_to_ms_keep_the_declared_rate():
     assert _count_explains_stop(92, 90, 2000.0, 2000.0)  # ... from a duration in whole ms
     assert _count_explains_stop(180, 90, 500.0, 1000.0)  # counted at the wrong rate
     assert not _count_explains_stop(90, 54, 500.0, 500.0)  # truncated
+
+
+def test_dropped_frames_at_1000_fps_are_seen_and_timed_by_their_stamps():
+    """H34: every 9th frame dropped at 1000 fps (Matroska stamps 1 and 2 ms apart) was taken
+    for a rate of 889 fps: T_lambda 27 % low, and with --fps 1000 no word at all. Now the
+    stamps are uneven against the declared interval, and t_s comes from them (the fit then
+    within 1.7 % of the truth, against 1.1 % for the clean video)."""
+    from pipeline.extract import _check_frame_times, _stamp_clock
+
+    stamps, t = {}, 0.0
+    for k in range(1, 300):
+        stamps[k] = t
+        t += 2.0 if k % 9 == 0 else 1.0
+    for given in (False, True):
+        fps, note = _check_frame_times(stamps, 1000.0, given=given)
+        assert fps == 1000.0 and note.startswith("the container's frame time stamps are uneven")
+    clock = _stamp_clock(stamps, 1000.0, 1000.0)
+    assert clock(9.0) == pytest.approx(stamps[9] * 1e-3)
+    assert clock(9.5) == pytest.approx(0.5 * (stamps[9] + stamps[10]) * 1e-3)
+    assert clock(0.0) == pytest.approx(stamps[1] * 1e-3 - 1e-3)  # before the first stamp
+    assert clock(301.0) == pytest.approx(stamps[299] * 1e-3 + 2e-3)
+    # a playback-rate container (30 fps stamps for a 1000 fps recording given by --fps)
+    slow = {k: v * 1000.0 / 30.0 for k, v in stamps.items()}
+    assert _stamp_clock(slow, 1000.0, 30.0)(50.0) == pytest.approx(clock(50.0))
