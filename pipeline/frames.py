@@ -325,6 +325,9 @@ class FrameSequence(Sequence):
                 if not -n <= k < n:
                     raise IndexError(f"frame {k} out of range 0..{n - 1}")
             return FrameView(self, [k % n for k in idx])
+        if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)):
+            raise TypeError(f"frame index must be an integer or a slice, not "
+                            f"{type(key).__name__} ({key!r})")
         k = int(key)
         if not -n <= k < n:
             raise IndexError(f"frame {k} out of range 0..{n - 1}")
@@ -472,10 +475,12 @@ class FrameView(FrameSequence):
                 try:
                     yield start + j, self.parent[k]
                 except InputError as exc:
-                    if not self._separate_files:
-                        raise
-                    self.unreadable[start + j] = exc.what
+                    # (a video stops there, as a contiguous view does; a folder goes on)
+                    if self._separate_files:
+                        self.unreadable[start + j] = exc.what
                     yield start + j, None
+                    if not self._separate_files:
+                        return
 
     @property
     def source_indices(self) -> list[int]:
@@ -707,6 +712,7 @@ class VideoFrames(FrameSequence):
         return _to_grey(img) if self._luma is None else _map_luma(img, self._luma)
 
     def _get(self, i: int) -> np.ndarray:
+        self._check_open()
         if i == 0:
             return self._first.copy()
         with self._lock:
@@ -717,6 +723,7 @@ class VideoFrames(FrameSequence):
         return img
 
     def _iter_from(self, start, stop, to_end=False):
+        self._check_open()
         with self._lock:
             i = start
             if i == 0 and i < stop:
@@ -789,6 +796,11 @@ class VideoFrames(FrameSequence):
         elif failed:
             out.append(None)
         return out
+
+    def _check_open(self) -> None:
+        if getattr(self, "_cap", None) is None:
+            raise ValueError(f"{self.path}: the video was closed (open it again with "
+                             f"open_frames)")
 
     def close(self) -> None:
         lock = getattr(self, "_lock", None)

@@ -625,3 +625,27 @@ def test_files_not_named_like_the_frames_are_left_out(tmp_path):
                     np.full((20, 30), 5 * i, np.uint8))
     fr2 = open_frames(mixed, fps=10.0)
     assert len(fr2) == 20 and fr2.ignored == []
+
+
+def test_indexing_is_strict_and_a_closed_video_says_so(tmp_path):
+    """H34: fr[1.5] gave frame 1 and fr['3'] was accepted; a closed video raised
+    AttributeError ('NoneType' has no attribute 'set'); a strided view of a truncated video
+    raised where a contiguous one stops."""
+    path = tmp_path / "v.avi"
+    _write_video(path, n=12)
+    fr = VideoFrames(path)
+    for bad in (1.5, "3", True):
+        with pytest.raises(TypeError, match="frame index must be an integer"):
+            fr[bad]
+    assert fr[np.int64(3)].shape == fr[3].shape
+    fr.close()
+    with pytest.raises(ValueError, match="the video was closed"):
+        fr[3]
+    data = path.read_bytes()
+    cut = tmp_path / "cut.avi"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    v = VideoFrames(cut)
+    view = v[0:12:2]  # (no exception: it stops where the file does)
+    got = list(view.iter_frames(prefetch=0))
+    assert len(got) < 6 and view.stopped_at == len(got)
+    v.close()
