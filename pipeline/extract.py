@@ -316,7 +316,8 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         fps, note = _check_frame_times(stamps, fps, fps_given)
         # uneven stamps (frames dropped): the frames' own times, not one every 1/fps
         clock = (_stamp_clock(stamps, fps, getattr(frames, "container_fps", None))
-                 if note.startswith("the container's frame time stamps are uneven") else None)
+                 if note.startswith("the container's frame time stamps are uneven")
+                 and _stamps_drop_frames(stamps, fps) else None)
         if clock is not None:
             note = note.split("; t_s assumes")[0] + ("; t_s is taken from the time stamps (the "
                                                      "frames' own times)")
@@ -434,6 +435,16 @@ def _count_explains_stop(declared: int, stopped_at: int, fps: float,
     slack = 1.0 + fps_declared / 1000.0
     return (declared - stopped_at <= slack
             or abs(declared * fps / fps_declared - stopped_at) <= slack)
+
+
+def _stamps_drop_frames(stamps_ms: dict, fps: float) -> bool:
+    """Whether uneven stamps look like dropped frames (every step forward by at least half a
+    frame interval) rather than broken stamps (steps of 0 or back: OpenCV's stamps froze after
+    a frame-size change in the input audit), which are not used as times."""
+    k = np.array(sorted(stamps_ms))
+    t = np.array([stamps_ms[j] for j in k], dtype=float)
+    steps = np.diff(t)[np.diff(k) == 1]
+    return bool(steps.size) and bool(np.all(steps > 0.5 * 1000.0 / fps))
 
 
 def _stamp_clock(stamps_ms: dict, fps: float, container_fps: float | None):

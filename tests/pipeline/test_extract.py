@@ -777,7 +777,7 @@ def test_dropped_frames_at_1000_fps_are_seen_and_timed_by_their_stamps():
     for a rate of 889 fps: T_lambda 27 % low, and with --fps 1000 no word at all. Now the
     stamps are uneven against the declared interval, and t_s comes from them (the fit then
     within 1.7 % of the truth, against 1.1 % for the clean video)."""
-    from pipeline.extract import _check_frame_times, _stamp_clock
+    from pipeline.extract import _check_frame_times, _stamp_clock, _stamps_drop_frames
 
     stamps, t = {}, 0.0
     for k in range(1, 300):
@@ -786,6 +786,9 @@ def test_dropped_frames_at_1000_fps_are_seen_and_timed_by_their_stamps():
     for given in (False, True):
         fps, note = _check_frame_times(stamps, 1000.0, given=given)
         assert fps == 1000.0 and note.startswith("the container's frame time stamps are uneven")
+    assert _stamps_drop_frames(stamps, 1000.0)
+    frozen = {k: min(v, 100.0) for k, v in stamps.items()}  # (stamps stuck at 100 ms)
+    assert not _stamps_drop_frames(frozen, 1000.0)
     clock = _stamp_clock(stamps, 1000.0, 1000.0)
     assert clock(9.0) == pytest.approx(stamps[9] * 1e-3)
     assert clock(9.5) == pytest.approx(0.5 * (stamps[9] + stamps[10]) * 1e-3)
