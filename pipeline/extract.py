@@ -437,13 +437,19 @@ def _count_explains_stop(declared: int, stopped_at: int, fps: float,
             or abs(declared * fps / fps_declared - stopped_at) <= slack)
 
 
+def _stamp_arrays(stamps_ms: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(frame indices, stamps in ms, steps in ms between consecutive frames)`` of
+    ``{index: ms}``, in frame order."""
+    i = np.array(sorted(stamps_ms), dtype=float)
+    t = np.array([stamps_ms[k] for k in sorted(stamps_ms)], dtype=float)
+    return i, t, np.diff(t)[np.diff(i) == 1]
+
+
 def _stamps_drop_frames(stamps_ms: dict, fps: float) -> bool:
     """Whether uneven stamps look like dropped frames (every step forward by at least half a
     frame interval) rather than broken stamps (steps of 0 or back: OpenCV's stamps froze after
     a frame-size change in the input audit), which are not used as times."""
-    k = np.array(sorted(stamps_ms))
-    t = np.array([stamps_ms[j] for j in k], dtype=float)
-    steps = np.diff(t)[np.diff(k) == 1]
+    steps = _stamp_arrays(stamps_ms)[2]
     return bool(steps.size) and bool(np.all(steps > 0.5 * 1000.0 / fps))
 
 
@@ -454,9 +460,9 @@ def _stamp_clock(stamps_ms: dict, fps: float, container_fps: float | None):
     container) they are scaled by container / given rate. None with fewer than 2 stamps."""
     if len(stamps_ms) < 2:
         return None
-    k = np.array(sorted(stamps_ms), dtype=float)
+    k, ms, _ = _stamp_arrays(stamps_ms)
     scale = (container_fps / fps) if container_fps else 1.0
-    t = np.array([stamps_ms[int(j)] for j in k], dtype=float) * 1e-3 * scale
+    t = ms * 1e-3 * scale
     dt = 1.0 / fps
 
     def clock(x):
@@ -488,10 +494,10 @@ def _check_frame_times(stamps_ms: dict, fps: float, given: bool) -> tuple[float,
     interval 1/fps (:func:`_fits_interval`). All steps fit: nothing to say. Otherwise:
 
     * most steps do not fit it, and all fit ONE other interval (their mean) — the declared
-      rate is wrong (seen in
-      WMV: 1000 fps declared for 2 ms stamps): that rate is used, where the stamps span at
-      least 100 ms (the rate then good to 1 %) and the rate was not given (``--fps``:
-      high-speed cameras store a playback rate, and their stamps follow it); else a note;
+      rate is wrong (seen in WMV: 1000 fps declared for 2 ms stamps): that rate is used, where
+      the stamps span at least 100 ms (the rate then good to 1 %) and the rate was not given
+      (``--fps``: high-speed cameras store a playback rate, and their stamps follow it); else
+      a note;
     * else the stamps are uneven — frames dropped, or a varying rate: ``t_s`` (one frame every
       1/fps) is then off, and the note says by how much (tested: every 9th frame dropped at
       1000 fps, stamps 1 and 2 ms apart, had been taken for a rate of 889 fps: T_lambda 27 %
@@ -499,12 +505,9 @@ def _check_frame_times(stamps_ms: dict, fps: float, given: bool) -> tuple[float,
     """
     if len(stamps_ms) < 6:
         return fps, ""
-    i = np.array(sorted(stamps_ms), dtype=float)
-    t = np.array([stamps_ms[k] for k in sorted(stamps_ms)], dtype=float)
+    i, t, steps = _stamp_arrays(stamps_ms)
     if not np.all(np.isfinite(t)):
         return fps, ""
-    one = np.diff(i) == 1
-    steps = np.diff(t)[one]
     if steps.size < 5 or not float(t[-1] - t[0]) > 0:
         return fps, ""  # (no usable stamps: constant or decreasing)
     whole_ms = bool(np.all(np.abs(t - np.round(t)) < 1e-6))

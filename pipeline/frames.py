@@ -939,6 +939,15 @@ def _level_map(first: np.ndarray) -> tuple[float, float]:
     return lo, (32767.5 / (hi - lo) if hi > lo else 1.0)
 
 
+def _name_parts(name: str) -> tuple[tuple[str, ...], list[int]]:
+    """``(shape, digit runs)`` of a file name: the text around its digit runs, and the runs
+    (``frame_000012_cam1.png`` -> ``(("frame_", "_cam", ".png"), [12, 1])``)."""
+    import re
+
+    t = re.split(r"(\d+)", name)
+    return tuple(t[0::2]), [int(x) for x in t[1::2]]
+
+
 def _frame_numbers(files: list[Path]) -> list[tuple[tuple, int]] | None:
     """``(name pattern, frame number)`` per file, or None where the names carry no number.
 
@@ -946,17 +955,15 @@ def _frame_numbers(files: list[Path]) -> list[tuple[tuple, int]] | None:
     taken out. Among names of the same shape (same text between the runs), the run that
     varies is the frame number (``frame_000001_cam1.png``: the first; a run that also varies
     but takes fewer values, such as a camera index, stays in the pattern)."""
-    import re
-
-    parts = [re.split(r"(\d+)", p.name) for p in files]
-    if any(len(t) < 2 for t in parts):
+    parts = [_name_parts(p.name) for p in files]
+    if any(not runs for _, runs in parts):
         return None
     shapes: dict[tuple, list[int]] = {}
-    for k, t in enumerate(parts):
-        shapes.setdefault(tuple(t[0::2]), []).append(k)
+    for k, (shape, _) in enumerate(parts):
+        shapes.setdefault(shape, []).append(k)
     out: list = [None] * len(files)
     for shape, ks in shapes.items():
-        runs = np.array([[int(x) for x in parts[k][1::2]] for k in ks])
+        runs = np.array([parts[k][1] for k in ks])
         n_values = [len(set(col.tolist())) for col in runs.T]
         j = int(np.argmax(n_values))  # (ties: the first)
         for k, row in zip(ks, runs.tolist(), strict=True):
@@ -971,14 +978,11 @@ def _stray_files(files: list[Path]) -> list[Path]:
     ``frame_000123.png``), the others (``readme.png``, ``background.png``, ``scale_bar.tif``
     beside the frames). A stray image sorted among the frames would shift every time by a
     frame, or be taken for frame 0."""
-    import re
-
     if len(files) < 10:
         return []
     shapes: dict[tuple, list[Path]] = {}
     for p in files:
-        t = re.split(r"(\d+)", p.name)
-        shapes.setdefault(tuple(t[0::2]) if len(t) > 1 else ("", p.name), []).append(p)
+        shapes.setdefault(_name_parts(p.name)[0], []).append(p)
     main = max(shapes.values(), key=len)
     rest = [p for p in files if p not in set(main)]
     if rest and len(main) >= 0.9 * len(files) and len(rest) <= 3:
