@@ -399,6 +399,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     meta = {
         "px_per_m": cal.px_per_m, "d1_m": cal.d1_m, "d2_m": cal.d2_m, "w": cal.w, "fps": fps,
         "fps_source": fps_source,
+        "t_s_source": "frame / fps" if clock is None else "container time stamps",
         "t1_frame": int(t1.frame), "t1_time_s": t1_time_s, "t1_method": t1.method,
         "t1_gap_frames": int(t1.n_gap),
         "source": src, "grey_source": frames.grey_source, "n_frames": int(len(table)),
@@ -498,10 +499,11 @@ def _check_frame_times(stamps_ms: dict, fps: float, given: bool) -> tuple[float,
       the stamps span at least 100 ms (the rate then good to 1 %) and the rate was not given
       (``--fps``: high-speed cameras store a playback rate, and their stamps follow it); else
       a note;
-    * else the stamps are uneven — frames dropped, or a varying rate: ``t_s`` (one frame every
-      1/fps) is then off, and the note says by how much (tested: every 9th frame dropped at
-      1000 fps, stamps 1 and 2 ms apart, had been taken for a rate of 889 fps: T_lambda 27 %
-      low).
+    * else the stamps are uneven — frames dropped, or a varying rate: ``t_s`` at one frame
+      every 1/fps would be off, and the note says by how much (tested: every 9th frame dropped
+      at 1000 fps, stamps 1 and 2 ms apart, had been taken for a rate of 889 fps: T_lambda
+      27 % low). The extraction then times the rows by the stamps themselves where they show
+      dropped frames (:func:`_stamps_drop_frames`, :func:`_stamp_clock`; the note says so).
     """
     if len(stamps_ms) < 6:
         return fps, ""

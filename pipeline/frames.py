@@ -8,7 +8,8 @@ video that is truncated or corrupt part-way stops cleanly at the last readable f
 reported (``FrameSequence.stopped_at``).
 
 Every frame is a 2-D array (grey; colour input is converted with OpenCV's BGR->grey weights),
-dtype uint8 or uint16 as stored.
+dtype uint8 or uint16 as stored (float and signed-integer image files are mapped to uint16 by
+one map for the whole folder).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ from .errors import InputError
 #: elementary streams (no container): no frame rate stored
 RAW_STREAM_SUFFIXES = (".h264", ".264", ".avc", ".h265", ".265", ".hevc", ".mjpeg", ".mjpg",
                        ".m2v", ".mpv")
-VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".wmv", ".mpg", ".mpeg", ".webm")
+VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".m4v", ".wmv", ".mpg", ".mpeg", ".webm",
+                  ".ts", ".m2ts", ".mts", ".flv", ".3gp", ".ogv", ".nut", ".y4m", ".mxf")
 IMAGE_SUFFIXES = (".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg", ".pgm", ".ppm")
 
 
@@ -264,6 +266,12 @@ def _luma_capture(path: Path, grey0: np.ndarray):
     return cap, m, ahead, how
 
 
+def _check_index(key) -> None:
+    if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)):
+        raise TypeError(f"frame index must be an integer or a slice, not "
+                        f"{type(key).__name__} ({key!r})")
+
+
 class FrameSequence(Sequence):
     """Base class: ``len``, ``seq[i]`` (an array), ``seq[a:b]``/``seq[[i, j]]`` (a lazy view),
     ``iter_frames()``, context manager.
@@ -277,8 +285,8 @@ class FrameSequence(Sequence):
     frame_shape : tuple of int
         (height, width) in px.
     stopped_at : int or None
-        Set by :meth:`iter_frames` when the source could not be read past this frame index
-        (truncated or corrupt); None while everything read was fine.
+        Set by :meth:`iter_frames`: the first index (of this sequence or view) that could not
+        be read (truncated or corrupt); None while everything read was fine.
     stop_reason : str
         Why reading stopped early (empty if it did not).
     grey_source : str
@@ -320,14 +328,14 @@ class FrameSequence(Sequence):
         if isinstance(key, slice):
             return FrameView(self, range(n)[key])
         if isinstance(key, (list, tuple, np.ndarray)):
+            for k in key:
+                _check_index(k)
             idx = [int(k) for k in key]
             for k in idx:
                 if not -n <= k < n:
                     raise IndexError(f"frame {k} out of range 0..{n - 1}")
             return FrameView(self, [k % n for k in idx])
-        if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)):
-            raise TypeError(f"frame index must be an integer or a slice, not "
-                            f"{type(key).__name__} ({key!r})")
+        _check_index(key)
         k = int(key)
         if not -n <= k < n:
             raise IndexError(f"frame {k} out of range 0..{n - 1}")
@@ -452,6 +460,7 @@ class FrameView(FrameSequence):
         self.path, self.fps, self.frame_shape = parent.path, parent.fps, parent.frame_shape
         self.grey_source = parent.grey_source
         self._separate_files = parent._separate_files
+        self._stop_hint = parent._stop_hint
 
     def _n(self) -> int:
         return len(self.indices)
@@ -646,7 +655,8 @@ class VideoFrames(FrameSequence):
                                   f"{main:.6g} fps, stream header {stream:.6g} fps (the one "
                                   f"used; ffmpeg writes at most 600 there): give --fps")
         self.fps = float(fps) if fps is not None else self.container_fps
-        self.fps_source = "given" if fps is not None else "from the container"
+        self.fps_source = ("given" if fps is not None else "from the container"
+                           if self.container_fps else "")
         self._lock = threading.Lock()
 
     def _n(self) -> int:
@@ -820,10 +830,16 @@ class VideoFrames(FrameSequence):
 class ImageFolderFrames(FrameSequence):
     """A folder of image frames, sorted by file name (natural order of the digits).
 
+    The names are checked (:func:`_check_numbering`: two image sets, gaps in the numbering,
+    files named otherwise are errors); a few files not named like the frames in a folder of
+    at least 10 are left out (:attr:`ignored`, :func:`_stray_files`). A file that cannot be
+    read, or has another size than the first, is ``None`` in ``iter_frames(...,
+    unreadable="keep")`` (:attr:`unreadable` says why); the first file must be readable.
+
     Parameters
     ----------
     path : str or Path
-        Folder with png/tif/bmp/jpg frames (one format).
+        Folder with png/tif/bmp/jpg/pgm/ppm frames (formats may follow one another).
     fps : float
         Recording frame rate (1/s); image folders carry none.
     """
@@ -994,18 +1010,34 @@ def _check_numbering(files: list[Path], folder: Path) -> None:
     """Frame files numbered ``<prefix><n><suffix>`` must be evenly numbered: frame times are
     the files' positions / fps, so missing files would silently shift every later time.
 
+    * Files named otherwise than the frames, where :func:`_stray_files` did not leave them out
+      (folders of fewer than 10 files, or more than 3 such files), are an error: read as frames
+      they would shift every time.
     * A frame number that files of two patterns share (``frame_0001.png`` and
       ``frame_0001.jpg``; ``cam1_0001`` and ``cam2_0001``) is an error: two image sets are in
-      the folder. Patterns with numbers of their own (png files, then tif files) are one set.
-    * Within one pattern, the steps between numbers must all be equal. They are checked where
-      they look like a frame counter (every step a whole multiple of the median step: dropped
-      frames, however many) or where at least 90 % of them are equal; numbers that are not
-      frame counters (time stamps with jitter) are left alone.
+      the folder. Patterns with numbers of their own (png files, then tif files) are one set,
+      whose numbers are checked together.
+    * The steps between numbers must all be equal. They are checked where they look like a
+      frame counter (every step a whole multiple of the median step: dropped frames, however
+      many) or where at least 90 % of them are equal; numbers that are not frame counters
+      (time stamps with jitter) are left alone.
 
     The frame number of a name is its varying digit run (:func:`_frame_numbers`).
     """
     if len(files) < 3:
         return
+    shapes: dict[tuple, list[Path]] = {}
+    for p in files:
+        shapes.setdefault(_name_parts(p.name)[0], []).append(p)
+    main = max(shapes.values(), key=len)
+    others = [p for p in files if p not in set(main)]
+    if others and len(others) <= 3 and len(main) >= 2 * len(others):
+        raise InputError(
+            f"{len(others)} file(s) not named like the frames: "
+            f"{', '.join(p.name for p in others)} (they would be read as frames and shift "
+            f"every time)", where=str(folder),
+            fix="move them out of the folder (a folder of at least 10 frames leaves such "
+            "files out by itself)")
     nums = _frame_numbers(files)
     if nums is None:
         return
@@ -1024,7 +1056,6 @@ def _check_numbering(files: list[Path], folder: Path) -> None:
                 f"{' and '.join(shared[k][:3])} ({len(shared)} number(s) shared)",
                 where=str(folder), fix="move each set (each camera, or each file format) to "
                 "a folder of its own")
-        return
     n = np.array([v for _, v in nums])
     d = np.diff(n)
     step = int(np.median(d))

@@ -649,3 +649,21 @@ def test_indexing_is_strict_and_a_closed_video_says_so(tmp_path):
     got = list(view.iter_frames(prefetch=0))
     assert len(got) < 6 and view.stopped_at == len(got)
     v.close()
+
+
+def test_folder_checks_cover_small_folders_mixed_formats_and_index_lists(tmp_path):
+    """H35: 8 frames + readme.png read as 9 frames; png 0-19 then tif 30-49 opened as 40
+    frames in a row (gaps were not checked across file patterns); fr[[1.5]] gave frame 1."""
+    small = _folder(tmp_path / "small", [f"frame_{i:04d}.png" for i in range(8)]
+                    + ["readme.png"])
+    with pytest.raises(InputError, match="not named like the frames: readme.png"):
+        open_frames(small, fps=10.0)
+    mixed = _folder(tmp_path / "mixed_gap", [f"frame_{i:04d}.png" for i in range(20)]
+                    + [f"frame_{i:04d}.tif" for i in range(30, 50)])
+    with pytest.raises(InputError, match="not evenly numbered"):
+        open_frames(mixed, fps=10.0)
+    fr = open_frames(_folder(tmp_path / "ok", [f"f_{i:03d}.png" for i in range(12)]), fps=10.0)
+    for bad in ([1.5], np.array([1.5, 2.0])):
+        with pytest.raises(TypeError, match="frame index must be an integer"):
+            fr[bad]
+    assert len(fr[[1, 2]]) == 2
