@@ -223,9 +223,7 @@ def _luma_capture(path: Path, grey0: np.ndarray):
     """
     import cv2
 
-    prop = getattr(cv2, "CAP_PROP_CONVERT_RGB", None)
-    nth = getattr(cv2, "CAP_PROP_N_THREADS", None)
-    if prop is None or nth is None or grey0.dtype != np.uint8:
+    if grey0.dtype != np.uint8:
         return None
     grey0 = np.ascontiguousarray(grey0)
     y = y1 = None
@@ -482,14 +480,14 @@ class FrameView(FrameSequence):
         else:
             for j, k in enumerate(idx):
                 try:
-                    yield start + j, self.parent[k]
+                    img = self.parent[k]
                 except InputError as exc:
-                    # (a video stops there, as a contiguous view does; a folder goes on)
+                    img = None
                     if self._separate_files:
                         self.unreadable[start + j] = exc.what
-                    yield start + j, None
-                    if not self._separate_files:
-                        return
+                yield start + j, img
+                if img is None and not self._separate_files:
+                    return  # (a video stops there, as a contiguous view does)
 
     @property
     def source_indices(self) -> list[int]:
@@ -988,6 +986,16 @@ def _frame_numbers(files: list[Path]) -> list[tuple[tuple, int]] | None:
     return out
 
 
+def _by_main_shape(files: list[Path]) -> tuple[list[Path], list[Path]]:
+    """``(the files of the most common name shape, the others)`` (:func:`_name_parts`)."""
+    shapes: dict[tuple, list[Path]] = {}
+    for p in files:
+        shapes.setdefault(_name_parts(p.name)[0], []).append(p)
+    main = max(shapes.values(), key=len)
+    keep = set(main)
+    return main, [p for p in files if p not in keep]
+
+
 def _stray_files(files: list[Path]) -> list[Path]:
     """Image files that are not named like the frames: where at least 90 % of the files (and
     all but at most 3) share one name shape (the text around their digit runs,
@@ -996,11 +1004,7 @@ def _stray_files(files: list[Path]) -> list[Path]:
     frame, or be taken for frame 0."""
     if len(files) < 10:
         return []
-    shapes: dict[tuple, list[Path]] = {}
-    for p in files:
-        shapes.setdefault(_name_parts(p.name)[0], []).append(p)
-    main = max(shapes.values(), key=len)
-    rest = [p for p in files if p not in set(main)]
+    main, rest = _by_main_shape(files)
     if rest and len(main) >= 0.9 * len(files) and len(rest) <= 3:
         return rest
     return []
@@ -1026,11 +1030,7 @@ def _check_numbering(files: list[Path], folder: Path) -> None:
     """
     if len(files) < 3:
         return
-    shapes: dict[tuple, list[Path]] = {}
-    for p in files:
-        shapes.setdefault(_name_parts(p.name)[0], []).append(p)
-    main = max(shapes.values(), key=len)
-    others = [p for p in files if p not in set(main)]
+    main, others = _by_main_shape(files)
     if others and len(others) <= 3 and len(main) >= 2 * len(others):
         raise InputError(
             f"{len(others)} file(s) not named like the frames: "
