@@ -732,13 +732,15 @@ def _prefetch(frame: np.ndarray, budget_bytes: int = 64 << 20) -> int:
 
 def _build_table(idxs, dets, pins_flags, cal, fps, t1, stopped_at=None, clock=None):
     """The l1 table (:data:`pipeline.l1table.L1_COLUMNS`). Besides the detections' flags:
-    ``topology`` (a post-T1 frame that looks pre-T1) and ``before_stop`` (the last frame read
+    ``topology`` (a post-T1 frame that looks pre-T1), ``before_stop`` (the last frame read
     before a video stopped part-way, which the decoder may have filled only in part: 2.3 px
-    off in the input audit), both making the row not ok."""
+    off in the input audit) and ``jump`` (an ok row off the curve through its neighbours:
+    :mod:`pipeline.outliers`), each making the row not ok."""
     import pandas as pd
 
     from .detect import BAD_FLAGS
     from .l1table import L1_COLUMNS
+    from .outliers import jump_rows
 
     n = len(idxs)
     cols = {k: np.full(n, np.nan) for k in ("l1_px", "l1_m", "l1_arc_px", "l1_arc_m",
@@ -789,6 +791,10 @@ def _build_table(idxs, dets, pins_flags, cal, fps, t1, stopped_at=None, clock=No
     frame = np.asarray(idxs, dtype=int)
     t_s = (frame / fps - t1.time_frames / fps if clock is None
            else clock(frame.astype(float)) - clock(t1.time_frames))
+    # (after every other flag: the neighbours a row is compared with are the ok rows)
+    for r in np.flatnonzero(jump_rows(t_s * fps, cols["l1_px"], cols["l1_err_px"], ok)):
+        ok[r] = False
+        flags[r] = ";".join(filter(None, (flags[r], "jump")))
     data = {"frame": frame, "t_s": t_s, **cols, "ok": ok,
             "flags": flags}
     return pd.DataFrame({k: data[k] for k in L1_COLUMNS})

@@ -1,0 +1,86 @@
+"""Rows of an l1 table that jump away from their neighbours (the ``jump`` quality flag).
+
+l1(t) of a T1 relaxation is smooth from frame to frame; a row measured on a frame that was
+decoded only in part (an MJPG frame damaged mid-file: 2.9 px off with every other check
+passed), or on a frame where something passed over a junction, stands out from the rows
+around it. Each ok row with at least :data:`JUMP_NEED` ok rows on either side within
+:data:`JUMP_HALF` rows is compared with the least-squares quadratic in time through those
+neighbours (not through itself): it jumps when it lies off that curve by more than
+:data:`JUMP_MIN_PX` and by more than :data:`JUMP_SIGMAS` times the neighbours' own scatter about
+the curve combined with the row's ``l1_err_px``. The scatter term keeps the check quiet where
+the curve is steep right after the T1 (a quadratic through 6 neighbours of an exponential
+relaxation with tau = 2 frames misses its rows by up to 2.5 px) and where the footage is noisy.
+
+Scored before adoption on 17290 ok rows of SYNTHETIC footage with exact truth (the 71
+independent-renderer audit cases of sessions 8-9, the 12 benchmark videos, the two bundled
+videos, a damaged and a truncated MJPG file): it flags the damaged frame (2.88 px off) and one
+row beside a dust speck (2.41 px off), and no row within 1.5 px of the truth. It cannot see the
+first rows after the T1 (no neighbours on the left) nor runs of neighbouring bad rows (a speck
+that several frames in a row pass over: their bias is smooth).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: rows on either side looked at
+JUMP_HALF = 3
+#: ok rows needed on each side
+JUMP_NEED = 2
+#: smallest distance from the neighbours' curve that is a jump (px)
+JUMP_MIN_PX = 1.0
+#: and at least this many sigmas of (neighbours' scatter, the row's l1_err_px) combined
+JUMP_SIGMAS = 4.0
+
+
+def jump_rows(x: np.ndarray, l1: np.ndarray, err: np.ndarray, ok: np.ndarray, *,
+              half: int = JUMP_HALF, need: int = JUMP_NEED, min_px: float = JUMP_MIN_PX,
+              sigmas: float = JUMP_SIGMAS) -> np.ndarray:
+    """Which rows jump away from their neighbours.
+
+    Parameters
+    ----------
+    x : (n,) array
+        Time of each row in frames (``t_s * fps``; rows in reading order, one per frame).
+    l1 : (n,) array
+        New-film length (px); NaN where not measured.
+    err : (n,) array
+        Its 1-sigma error (px; NaN counts as 0).
+    ok : (n,) bool array
+        Rows that may serve as neighbours and be tested.
+
+    Returns
+    -------
+    (n,) bool array
+        True for the ok rows that jump (see the module docstring).
+    """
+    x = np.asarray(x, float)
+    l1 = np.asarray(l1, float)
+    err = np.asarray(err, float)
+    good = np.asarray(ok, bool) & np.isfinite(l1) & np.isfinite(x)
+    n = len(l1)
+    out = np.zeros(n, bool)
+    if n < 2 * need + 1:
+        return out
+    offs = np.array([d for d in range(-half, half + 1) if d])
+    idx = np.arange(n)[:, None] + offs[None, :]
+    inside = (idx >= 0) & (idx < n)
+    idx = np.clip(idx, 0, n - 1)
+    w = inside & good[idx]
+    test = good & (w[:, :half].sum(1) >= need) & (w[:, half:].sum(1) >= need)
+    if not test.any():
+        return out
+    w = w[test]
+    dx = np.where(w, x[idx[test]] - x[test][:, None], 0.0)
+    y = np.where(w, l1[idx[test]], 0.0)
+    W = w.astype(float)
+    S = [np.sum(W * dx ** k, axis=1) for k in range(5)]
+    T = np.stack([np.sum(W * y * dx ** k, axis=1) for k in range(3)], axis=-1)
+    M = np.stack([np.stack(S[i:i + 3], axis=-1) for i in range(3)], axis=-2)
+    c = np.linalg.solve(M, T[..., None])[..., 0]
+    res = np.where(w, y - (c[:, :1] + c[:, 1:2] * dx + c[:, 2:3] * dx ** 2), 0.0)
+    scatter = np.sqrt(np.sum(res ** 2, axis=1) / np.maximum(w.sum(1) - 3, 1))
+    e = np.nan_to_num(err[test], nan=0.0)
+    off = np.abs(l1[test] - c[:, 0])
+    out[test] = off > np.maximum(min_px, sigmas * np.hypot(scatter, e))
+    return out

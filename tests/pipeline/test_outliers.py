@@ -1,0 +1,108 @@
+"""The ``jump`` flag: ok rows off the curve through their neighbours (pipeline.outliers)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline import synthetic as sy
+from pipeline.extract import extract
+from pipeline.outliers import JUMP_MIN_PX, jump_rows
+
+FPS = 500.0
+
+
+def _relaxation(n: int, tau_frames: float, length: float = 200.0) -> tuple[np.ndarray, ...]:
+    x = np.arange(n, dtype=float)
+    return x, length * (1.0 - np.exp(-(x + 1.0) / tau_frames))
+
+
+@pytest.mark.parametrize("tau", [2.0, 5.0, 30.0, 300.0])
+def test_smooth_relaxations_have_no_jumps_even_where_steep(tau):
+    # tau = 2 frames: a quadratic through 6 neighbours misses the early rows by px; the
+    # neighbours' own scatter about it keeps them unflagged
+    x, l1 = _relaxation(120, tau)
+    rng = np.random.default_rng(1)
+    noisy = l1 + rng.normal(0, 0.05, len(l1))
+    err = np.full(len(l1), 0.05)
+    assert not jump_rows(x, noisy, err, np.ones(len(l1), bool)).any()
+
+
+def test_one_displaced_row_is_the_one_flagged():
+    x, l1 = _relaxation(120, 30.0)
+    err = np.full(len(l1), 0.05)
+    ok = np.ones(len(l1), bool)
+    for k, d in ((60, 1.5), (61, -2.9), (100, 15.0)):
+        y = l1.copy()
+        y[k] += d
+        assert np.flatnonzero(jump_rows(x, y, err, ok)).tolist() == [k]
+    # below the floor: not a jump however small the scatter
+    y = l1.copy()
+    y[60] += 0.9 * JUMP_MIN_PX
+    assert not jump_rows(x, y, err, ok).any()
+
+
+def test_noisy_rows_are_judged_against_their_own_scatter():
+    x, l1 = _relaxation(400, 60.0)
+    rng = np.random.default_rng(7)
+    y = l1 + rng.normal(0, 0.4, len(l1))
+    err = np.full(len(l1), 0.4)
+    assert not jump_rows(x, y, err, np.ones(len(l1), bool)).any()
+    y[200] += 2.0  # 5 sigma of one row, but within 4 sigma of (scatter, err): not a jump
+    assert not jump_rows(x, y, err, np.ones(len(l1), bool))[200]
+
+
+def test_rows_without_two_ok_neighbours_on_each_side_are_not_tested():
+    x, l1 = _relaxation(40, 30.0)
+    err = np.full(len(l1), 0.05)
+    y = l1.copy()
+    y[20] += 5.0
+    ok = np.ones(len(l1), bool)
+    ok[[18, 19]] = False  # one ok row left on the left within 3 rows
+    assert not jump_rows(x, y, err, ok)[20]
+    ok[18] = True
+    assert jump_rows(x, y, err, ok)[20]
+    # rows that are not ok are neither tested nor used
+    ok[20] = False
+    assert not jump_rows(x, y, err, ok).any()
+    # the first rows after the T1 have no neighbours on the left
+    y = l1.copy()
+    y[1] += 5.0
+    assert not jump_rows(x, y, err, np.ones(len(l1), bool)).any()
+
+
+def test_the_curve_is_in_time_so_dropped_frames_are_no_jumps():
+    # a record with frames missing (times from the container's stamps): fast steady growth
+    t = np.delete(np.arange(60, dtype=float), [20, 30, 31])
+    l1 = 10.0 * t + 0.02 * t ** 2
+    err = np.full(len(t), 0.05)
+    ok = np.ones(len(t), bool)
+    assert not jump_rows(t, l1, err, ok).any()
+    # a row displaced by 2 px just after the gap: found in time; taken one frame apart, the
+    # rows would bend at the gap and hide it in their scatter
+    k = int(np.flatnonzero(t == 33)[0])
+    y = l1.copy()
+    y[k] += 2.0
+    assert np.flatnonzero(jump_rows(t, y, err, ok)).tolist() == [k]
+    assert not jump_rows(np.arange(len(t), dtype=float), y, err, ok).any()
+
+
+def test_a_frame_decoded_in_part_is_flagged_in_the_table():
+    """Half a frame left from 4 frames earlier (what a decoder's error concealment leaves of an
+    MJPG frame damaged mid-file): its l1 is 2.4 px short, and every other check passes."""
+    t = (np.arange(60) + 0.4) / FPS
+    truth, fr = sy.render_frames(sy.demo_shapes(tau_s=0.03), t, fps=FPS, width_px=360,
+                                 pre_t1_s=6 / FPS, seed=3)
+    k = 40
+    bad = fr.copy()
+    w = fr.shape[2]
+    bad[k, :, w // 2:] = fr[k - 4, :, w // 2:]
+    clean = extract(fr, fps=FPS).table
+    assert not clean["flags"].str.contains("jump").any() and clean.ok.iloc[6:].all()
+    tab = extract(bad, fps=FPS).table
+    e = tab.l1_px.to_numpy() - truth.l1_px.to_numpy()
+    assert abs(e[k]) > 1.5
+    assert tab["flags"].iloc[k] == "jump" and not tab.ok.iloc[k]
+    others = np.delete(np.arange(len(tab)), k)
+    assert tab.ok.iloc[others[6:]].all()
+    assert np.nanmax(np.abs(e[others[6:]])) < 0.3
