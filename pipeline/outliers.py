@@ -8,15 +8,16 @@ around it. Each ok row with at least :data:`JUMP_NEED` ok rows on either side wi
 neighbours (not through itself): it jumps when it lies off that curve by more than
 :data:`JUMP_MIN_PX` and by more than :data:`JUMP_SIGMAS` times the neighbours' own scatter about
 the curve combined with the row's ``l1_err_px``. The scatter term keeps the check quiet where
-the curve is steep right after the T1 (a quadratic through 6 neighbours of an exponential
-relaxation with tau = 2 frames misses its rows by up to 2.5 px) and where the footage is noisy.
+the curve is steep right after the T1 (exact rows of a 200 px relaxation with tau = 2 frames
+lie up to 1.2 px off the quadratic through their neighbours; in the audit's fast case, rows
+within 0.5 px of the truth up to 2.5 px) and where the footage is noisy.
 
-Scored before adoption on 17290 ok rows of SYNTHETIC footage with exact truth (the 71
-independent-renderer audit cases of sessions 8-9, the 12 benchmark videos, the two bundled
-videos, a damaged and a truncated MJPG file): it flags the damaged frame (2.88 px off) and one
-row beside a dust speck (2.41 px off), and no row within 1.5 px of the truth. It cannot see the
-first rows after the T1 (no neighbours on the left) nor runs of neighbouring bad rows (a speck
-that several frames in a row pass over: their bias is smooth).
+Scored before adoption on 15584 ok rows of SYNTHETIC footage with exact truth (85 tables: the
+71 independent-renderer audit cases of sessions 8-9, the 10 rendered benchmark videos, the two
+bundled videos, a damaged and a truncated MJPG file): it flags the damaged frame (2.88 px off)
+and one row beside a dust speck (2.41 px off), and no row within 1.5 px of the truth. It cannot
+see the first rows after the T1 (no neighbours on the left) nor runs of neighbouring bad rows (a
+speck that several frames in a row pass over: their bias is smooth).
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ def _relaxation(n: int, tau_frames: float, length: float = 200.0) -> tuple[np.nd
 
 @pytest.mark.parametrize("tau", [2.0, 5.0, 30.0, 300.0])
 def test_smooth_relaxations_have_no_jumps_even_where_steep(tau):
-    # tau = 2 frames: a quadratic through 6 neighbours misses the early rows by px; the
+    # tau = 2 frames: the quadratic through 6 neighbours misses the early rows by up to 1.2 px; the
     # neighbours' own scatter about it keeps them unflagged
     x, l1 = _relaxation(120, tau)
     rng = np.random.default_rng(1)
