@@ -377,6 +377,9 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     n_ok = int(table["ok"].sum())
     msg = (f"{len(table)} frames read at {fps:.6g} fps ({fps_source}), {n_ok} with l1; T1 at "
            f"frame {t1.frame} ({t1.method}, t = {t1_time_s:.6g} s from frame 0)")
+    lost = _lost_reasons(table, t1.frame)
+    if lost:
+        msg += f"; {lost}"
     for w_ in warnings:
         msg += f"; WARNING: {w_}"
     if t1.n_gap:
@@ -424,6 +427,20 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     return ExtractionResult(table=table, meta=meta, calibration=cal, appearance=app,
                             detections=tuple(rows_det) if keep_detections else (), t1=t1,
                             stopped_at=stopped_at, message=msg)
+
+
+def _lost_reasons(table, t1_frame: int) -> str:
+    """"N post-T1 frame(s) without l1 (flag n, ...)" for the rows from the T1 frame on that
+    are not ok, their flags counted (most frequent first; informative flags left out), or ""."""
+    from collections import Counter
+
+    post = table[(table["frame"] >= t1_frame) & ~table["ok"]]
+    if post.empty:
+        return ""
+    count = Counter(f for fl in post["flags"] for f in fl.split(";")
+                    if f and f not in ("traced", "short_l1"))
+    why = ", ".join(f"{f} {n}" for f, n in count.most_common())
+    return f"{len(post)} post-T1 frame(s) without l1" + (f" (flags: {why})" if why else "")
 
 
 def _count_explains_stop(declared: int, stopped_at: int, fps: float,

@@ -97,9 +97,13 @@ def test_a_frame_decoded_in_part_is_flagged_in_the_table():
     bad = fr.copy()
     w = fr.shape[2]
     bad[k, :, w // 2:] = fr[k - 4, :, w // 2:]
-    clean = extract(fr, fps=FPS).table
+    clean_res = extract(fr, fps=FPS)
+    clean = clean_res.table
     assert not clean["flags"].str.contains("jump").any() and clean.ok.iloc[6:].all()
-    tab = extract(bad, fps=FPS).table
+    assert "without l1" not in clean_res.message
+    res = extract(bad, fps=FPS)
+    tab = res.table
+    assert "1 post-T1 frame(s) without l1 (flags: jump 1)" in res.message
     e = tab.l1_px.to_numpy() - truth.l1_px.to_numpy()
     assert abs(e[k]) > 1.5
     assert tab["flags"].iloc[k] == "jump" and not tab.ok.iloc[k]
