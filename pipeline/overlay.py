@@ -74,7 +74,10 @@ def _label(row, det) -> str:
 
 
 def pick_frames(result, n: int = 6) -> list[int]:
-    """Row positions to show: the last pre-T1 frame, the T1 frame, then spread to the end."""
+    """Row positions to show: the last pre-T1 frame, the T1 frame, then spread to the end;
+    where post-T1 frames have no l1 (not ok), the first and the last of them take the place
+    of spread ones (with ``n >= 4``): they are what a person checking the extraction should
+    see."""
     tab = result.table
     fr = tab["frame"].to_numpy()
     t1 = result.t1.frame if result.t1 is not None else int(fr[0])
@@ -85,11 +88,14 @@ def pick_frames(result, n: int = 6) -> list[int]:
     picks = []
     if pre.size:
         picks.append(int(pre[-1]))
+    lost = [int(r) for r in post if not tab["ok"].iloc[r]] if n >= 4 else []
+    lost = list(dict.fromkeys(lost[:1] + lost[-1:]))
     if post.size:
-        k = max(n - len(picks), 1)
+        k = max(n - len(picks) - len(lost), 1)
         # denser near the T1, where things move fast
         q = (np.linspace(0, 1, k) ** 2 * (post.size - 1)).round().astype(int)
-        picks += [int(post[j]) for j in q]
+        spread = [int(post[j]) for j in q]
+        picks += lost + [r for r in spread if r not in lost]
     return sorted(dict.fromkeys(picks))[:n]
 
 

@@ -38,3 +38,24 @@ def test_annotate_without_detection_keeps_image():
     g = np.full((40, 50), 90, np.uint8)
     out = annotate(g, None, None, "")
     assert out.shape == (40, 50, 3) and np.all(out == 90)
+
+
+def test_strip_shows_the_first_and_last_post_t1_frames_without_l1(tmp_path):
+    import dataclasses
+
+    fps = 400.0
+    t = (np.arange(30) + 0.5) / fps
+    truth, frames = sy.render_frames(sy.demo_shapes(tau_s=0.02), t, fps=fps, width_px=320,
+                                     pre_t1_s=3 / fps)
+    res = extract(frames, fps=fps)
+    base = pick_frames(res, 6)
+    tab = res.table.copy()
+    bad = [13, 17, 22]  # rows no spread pick lands on
+    assert not set(bad) & set(base)
+    tab.loc[bad, "ok"] = False
+    tab.loc[bad, "flags"] = "jump"
+    picks = pick_frames(dataclasses.replace(res, table=tab), 6)
+    assert len(picks) == 6 and 13 in picks and 22 in picks and 17 not in picks
+    assert res.t1.frame - 1 in picks and res.t1.frame in picks
+    # every frame with l1: the spread picks as before
+    assert pick_frames(res, 6) == base
