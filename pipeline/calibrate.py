@@ -792,6 +792,51 @@ def pins_settled(frame: np.ndarray, pins_px, radius_px: float, *, which=(2, 3),
     return True
 
 
+def image_shift(frame: np.ndarray, pins_px, radius_px: float, *,
+                tol_px: float = 0.3) -> np.ndarray | None:
+    """How far the whole image moved (camera shake, a knocked tripod): the common displacement
+    (px) of the fixed pins (0 and 1) in ``frame`` from ``pins_px``, each re-centred by one round
+    of :func:`refine_pin`; None where either is not found as in :func:`pins_settled`, where
+    the two moved differently (by more than ``tol_px``: not a shift of the image) or where
+    they did not move (less than ``tol_px``)."""
+    P = np.array(pins_px, float).reshape(4, 2)
+    d = []
+    for k in (0, 1):
+        c, r, done = _refine_pin(frame, P[k], radius_px, 1)
+        if done < 1 or not radius_px / 3.0 <= r <= 3.0 * radius_px:
+            return None
+        d.append(c - P[k])
+    if math.hypot(*(d[0] - d[1]).tolist()) > tol_px:
+        return None
+    shift = 0.5 * (d[0] + d[1])
+    return shift if math.hypot(*shift.tolist()) >= tol_px else None
+
+
+def sliding_pins_settled(frame: np.ndarray, pins_px, radius_px: float, *,
+                         tol_px: float = 0.3) -> bool:
+    """Whether the sliding pins are at their place ``pins_px`` relative to the fixed pins.
+
+    Each sliding pin is re-centred from its place as in :func:`pins_settled` (same decision
+    where the image did not move). Where both moved off it by about the same vector (within
+    ``tol_px`` of each other), the fixed pins are looked at too (:func:`image_shift`): if the
+    whole image moved by that vector (camera shake, a knocked tripod), the rod is at rest.
+    Shake of 0.5-2 px (the session-6 audit) had otherwise read as a moving rod on most frames.
+    """
+    P = np.array(pins_px, float).reshape(4, 2)
+    d = []
+    for k in (2, 3):
+        c, r, done = _refine_pin(frame, P[k], radius_px, 1)
+        if done < 1 or not radius_px / 3.0 <= r <= 3.0 * radius_px:
+            return False
+        d.append(c - P[k])
+    if max(math.hypot(*d[0].tolist()), math.hypot(*d[1].tolist())) < tol_px:
+        return True
+    if math.hypot(*(d[0] - d[1]).tolist()) > tol_px:
+        return False  # the two moved differently: not a shift of the image
+    shift = image_shift(frame, P, radius_px, tol_px=tol_px)
+    return shift is not None and all(math.hypot(*(dk - shift).tolist()) < tol_px for dk in d)
+
+
 def track_pins(frame: np.ndarray, pins_px, radius_px: float, *, n_iter: int = 2,
                which=(0, 1, 2, 3)) -> np.ndarray:
     """Follow known pins to their place in ``frame`` (moving sliding pins).

@@ -560,7 +560,7 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
     place. Returns the detections, frame indices, per-frame pin flags ("" , "pins_moved" or
     "blank_frame": see :func:`_blank`, against ``ref_img``) and the pins used per frame (None
     where the calibration's)."""
-    from .calibrate import calibrate_frame, pins_settled, track_pins
+    from .calibrate import calibrate_frame, sliding_pins_settled, track_pins
     from .detect import Detection, detect_frame
 
     rows_det, idxs, pins_flags, pins_seen = [], [], [], []
@@ -584,7 +584,7 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
             # settled pins looked at again now and then: a rod moved after it settled (the next
             # run started, a knock) is tracked and flagged from here
             checked = n
-            if not pins_settled(img, cal.pins_px, cal.pin_radius_px, which=(2, 3)):
+            if not sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px):
                 if _blank(img, ref_img, ref_std):
                     flag_pins = "blank_frame"
                 else:
@@ -592,7 +592,7 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
         if P is not None:
             # settled at the calibrated place? (sliding pins re-centred from there; asked in
             # every frame: a track that drifted off the pins is caught here)
-            if pins_settled(img, cal.pins_px, cal.pin_radius_px, which=(2, 3)):
+            if sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px):
                 P = P_prev = None
             elif _blank(img, ref_img, ref_std):
                 # nothing to see (a dropped, black or white frame): the pins are not followed

@@ -272,3 +272,27 @@ def test_a_degenerate_pin_fit_is_no_disc_not_a_crash(monkeypatch):
     monkeypatch.setattr(ca, "_circle_fit", singular)
     c, r = ca.refine_pin(img, (41.0, 39.0), 10.0, rounds=1)
     assert np.allclose(c, (41.0, 39.0)) and r == 10.0
+
+
+@pytest.mark.parametrize("look", ["backlit", "reflected"])
+def test_image_shift_and_sliding_pins_settled_relative_to_the_fixed_pins(look):
+    """A shifted image (camera shake) moves all four pins by one vector: image_shift measures
+    it, and the sliding pins count as settled; sliding pins moved alone (the rod) do not."""
+    import cv2
+
+    img, meta = _frame(look, width_px=480)
+    P, r = cal.detect_pins(img)
+    assert cal.image_shift(img, P, r) is None  # nothing moved
+    assert cal.sliding_pins_settled(img, P, r)
+    shifted = cv2.warpAffine(img, np.float32([[1, 0, 1.5], [0, 1, -1.0]]), img.shape[::-1],
+                             flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REFLECT)
+    np.testing.assert_allclose(cal.image_shift(shifted, P, r), [1.5, -1.0], atol=0.1)
+    assert not cal.pins_settled(shifted, P, r, which=(2, 3))
+    assert cal.sliding_pins_settled(shifted, P, r)
+    # the rod moved by the same vector, the fixed pins did not: not settled
+    rod = P.copy()
+    rod[2:] -= [1.5, -1.0]
+    assert cal.image_shift(img, rod, r) is None
+    assert not cal.sliding_pins_settled(img, rod, r)
+    # the image moved, and the rod within it as well: not settled
+    assert not cal.sliding_pins_settled(shifted, rod, r)

@@ -241,6 +241,31 @@ def test_rod_moved_again_at_the_end_is_tracked_and_flagged(moving_rod_frames):
     assert res.table["ok"].to_numpy()[10:-15].all()
 
 
+@pytest.mark.parametrize("amp", [1.0, 2.0])
+def test_camera_shake_is_not_a_moving_rod(moving_rod_frames, amp):
+    """Every frame shifted by up to ``amp`` px (a shaking camera): the sliding pins are off
+    their calibrated place in most frames, but so are the fixed pins. Judged relative to the
+    fixed pins the rod is at rest, and the rows stay ok (session-6 audit, re-run in session 11:
+    24 % and 3 % of the rows were left ok, all accurate, for 1 and 2 px)."""
+    import cv2
+
+    truth, fr = moving_rod_frames
+    rng = np.random.default_rng(3)
+    shaken = fr.copy()
+    for i in range(len(fr)):
+        M = np.float32([[1, 0, rng.uniform(-amp, amp)], [0, 1, rng.uniform(-amp, amp)]])
+        shaken[i] = cv2.warpAffine(fr[i], M, fr.shape[2:0:-1], flags=cv2.INTER_CUBIC,
+                                   borderMode=cv2.BORDER_REFLECT)
+    res = extract(shaken, fps=FPS)
+    post = (truth.phase == "post_t1").to_numpy()
+    tab = res.table
+    assert tab["ok"].to_numpy()[post].mean() >= 0.97
+    assert not any("pins_moved" in f for f in tab["flags"].to_numpy()[post][5:])
+    e = tab.l1_px.to_numpy()[post] - truth.l1_px.to_numpy()[post]
+    assert np.sqrt(np.nanmean(e ** 2)) < 0.3 and np.nanmax(np.abs(e)) < 1.5
+    assert res.meta["w"] == pytest.approx(math.sqrt(3), rel=2e-3)
+
+
 def test_pins_cut_by_the_image_border_are_refused(moving_rod_frames):
     """Half-discs at the border were taken as pins: scale 1.3 % off, w 1.71, no row ok and no
     word why. Now a clear error naming the way out (--scale / --calibration)."""
