@@ -14,10 +14,14 @@ within 0.5 px of the truth up to 2.5 px) and where the footage is noisy.
 
 Scored before adoption on 15584 ok rows of SYNTHETIC footage with exact truth (85 tables: the
 71 independent-renderer audit cases of sessions 8-9, the 10 rendered benchmark videos, the two
-bundled videos, a damaged and a truncated MJPG file): it flags the damaged frame (2.88 px off)
-and one row beside a dust speck (2.41 px off), and no row within 1.5 px of the truth. It cannot
-see the first rows after the T1 (no neighbours on the left) nor runs of neighbouring bad rows (a
-speck that several frames in a row pass over: their bias is smooth).
+bundled videos, a damaged and a truncated MJPG file), then on 96 tables of session 6's audit
+re-run (H37; 29779 ok rows in all): at 1.5 px x 4 sigma it flags the damaged frame (2.88 px
+off) and one row beside a dust speck (2.41 px off), and no row within 1.5 px of the truth. A
+1 px floor (the first choice) also flagged 3 rows 0.64-0.82 px off on low-contrast and JPEG
+quality-15 footage (8 more in 12 other noise seeds, residuals up to 1.22 px): their noise is
+twice their ``l1_err_px``, and 6 neighbours give a poor scatter. It cannot see the first rows
+after the T1 (no neighbours on the left) nor runs of neighbouring bad rows (a speck that
+several frames in a row pass over: their bias is smooth).
 """
 
 from __future__ import annotations
@@ -28,8 +32,10 @@ import numpy as np
 JUMP_HALF = 3
 #: ok rows needed on each side
 JUMP_NEED = 2
-#: smallest distance from the neighbours' curve that is a jump (px)
-JUMP_MIN_PX = 1.0
+#: smallest distance from the neighbours' curve that is a jump (px): the issue's tolerance for
+#: one frame (1 px flagged correct rows of noisy, heavily compressed footage: see the module
+#: docstring)
+JUMP_MIN_PX = 1.5
 #: and at least this many sigmas of (neighbours' scatter, the row's l1_err_px) combined
 JUMP_SIGMAS = 4.0
 

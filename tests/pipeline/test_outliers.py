@@ -32,7 +32,7 @@ def test_one_displaced_row_is_the_one_flagged():
     x, l1 = _relaxation(120, 30.0)
     err = np.full(len(l1), 0.05)
     ok = np.ones(len(l1), bool)
-    for k, d in ((60, 1.5), (61, -2.9), (100, 15.0)):
+    for k, d in ((60, 1.8), (61, -2.9), (100, 15.0)):
         y = l1.copy()
         y[k] += d
         assert np.flatnonzero(jump_rows(x, y, err, ok)).tolist() == [k]
