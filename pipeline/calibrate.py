@@ -813,7 +813,7 @@ def image_shift(frame: np.ndarray, pins_px, radius_px: float, *,
 
 
 def sliding_pins_settled(frame: np.ndarray, pins_px, radius_px: float, *,
-                         tol_px: float = 0.3) -> bool:
+                         tol_px: float = 0.3, shifts: list | None = None) -> bool:
     """Whether the sliding pins are at their place ``pins_px`` relative to the fixed pins.
 
     Each sliding pin is re-centred from its place as in :func:`pins_settled` (same decision
@@ -821,6 +821,7 @@ def sliding_pins_settled(frame: np.ndarray, pins_px, radius_px: float, *,
     ``tol_px`` of each other), the fixed pins are looked at too (:func:`image_shift`): if the
     whole image moved by that vector (camera shake, a knocked tripod), the rod is at rest.
     Shake of 0.5-2 px (the session-6 audit) had otherwise read as a moving rod on most frames.
+    ``shifts``: the image's displacement ((2,) px) is appended to it where it decided.
     """
     P = np.array(pins_px, float).reshape(4, 2)
     d = []
@@ -834,7 +835,11 @@ def sliding_pins_settled(frame: np.ndarray, pins_px, radius_px: float, *,
     if math.hypot(*(d[0] - d[1]).tolist()) > tol_px:
         return False  # the two moved differently: not a shift of the image
     shift = image_shift(frame, P, radius_px, tol_px=tol_px)
-    return shift is not None and all(math.hypot(*(dk - shift).tolist()) < tol_px for dk in d)
+    if shift is None or not all(math.hypot(*(dk - shift).tolist()) < tol_px for dk in d):
+        return False
+    if shifts is not None:
+        shifts.append(shift)
+    return True
 
 
 def track_pins(frame: np.ndarray, pins_px, radius_px: float, *, n_iter: int = 2,

@@ -265,8 +265,10 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
 
             it = tqdm(it, total=stop - start, desc=Path(src).name, unit="frame", leave=False,
                       mininterval=0.25)
+        shifts: list = []
         rows_det, idxs, pins_flags, pins_seen = _detect_all(it, cal, app, pins0 if moving
-                                                            else None, fixed_side, ref_img)
+                                                            else None, fixed_side, ref_img,
+                                                            shifts)
         rest = _rest_place(rows_det, idxs, pins_flags, pins_seen, cal)
         if rest is not None and frames.stopped_at is None:
             # most post-T1 frames show the sliding pins at rest away from their calibrated
@@ -298,8 +300,12 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                 if progress:
                     it = tqdm(it, total=stop - start, desc=Path(src).name + " (again)",
                               unit="frame", leave=False, mininterval=0.25)
+                shifts = []
                 rows_det, idxs, pins_flags, _ = _detect_all(it, cal, app, pins0 if moving
-                                                            else None, fixed_side, img)
+                                                            else None, fixed_side, img, shifts)
+        note = _shift_note(shifts)
+        if note:
+            warnings.append(note)
         stopped_at = frames.stopped_at
         stop_reason = frames.stop_reason
         for note in (getattr(frames, "count_note", ""), getattr(frames, "dark_note", "")):
@@ -429,6 +435,24 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                             stopped_at=stopped_at, message=msg)
 
 
+#: an image found moved by at least this much (px; camera shake, a knock) gets a warning
+SHIFT_WARN_PX = 1.0
+
+
+def _shift_note(shifts: list) -> str:
+    """A warning for ``(frame, (dx, dy))`` image displacements found by the pins' settled
+    tests (sampled: every :data:`RECHECK_FRAMES` frames once the pins settled), or "" if none
+    reaches :data:`SHIFT_WARN_PX`."""
+    big = [(i, math.hypot(*d)) for i, d in shifts if math.hypot(*d) >= SHIFT_WARN_PX]
+    if not big:
+        return ""
+    worst = max(b for _, b in big)
+    return (f"the whole image moved (camera shake or a knock): by up to {worst:.1f} px in "
+            f"{len(big)} of the frames whose pins were checked, first at frame {big[0][0]}; the "
+            f"lengths are unaffected, the vertex positions in the device frame (x*_m, y*_m) "
+            f"carry the movement")
+
+
 def _lost_reasons(table, t1_frame: int) -> str:
     """"N post-T1 frame(s) without l1 (flag n, ...)" for the rows from the T1 frame on that
     are not ok, their flags counted (most frequent first; informative flags left out), or ""."""
@@ -554,12 +578,13 @@ def _check_frame_times(stamps_ms: dict, fps: float, given: bool) -> tuple[float,
                  f"up to {float(np.max(np.abs(lag))):.3g} ms — check the recording")
 
 
-def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
+def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None):
     """Detect every frame of ``it`` (``(index, frame)`` pairs), tracking the sliding pins from
     ``pins0`` (None: at the calibrated place throughout) until they settle at the calibrated
     place. Returns the detections, frame indices, per-frame pin flags ("" , "pins_moved" or
     "blank_frame": see :func:`_blank`, against ``ref_img``) and the pins used per frame (None
-    where the calibration's)."""
+    where the calibration's). ``shifts`` (a list) receives ``(index, (dx, dy))`` for the frames
+    where the whole image was found moved (:func:`pipeline.calibrate.sliding_pins_settled`)."""
     from .calibrate import calibrate_frame, sliding_pins_settled, track_pins
     from .detect import Detection, detect_frame
 
@@ -569,6 +594,7 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
     P_prev = None
     checked = -RECHECK_FRAMES if cal is not None and cal.has_pins else None
     ref_std: list = []  # (measured on first use: the pins are rarely not where expected)
+    seen: list = []  # (the image's displacement, where a settled test found one)
     for n, (i, img) in enumerate(it):
         if img is None:
             # a frame file that could not be read (frame folders go on past it): a row of its
@@ -584,7 +610,7 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
             # settled pins looked at again now and then: a rod moved after it settled (the next
             # run started, a knock) is tracked and flagged from here
             checked = n
-            if not sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px):
+            if not sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px, shifts=seen):
                 if _blank(img, ref_img, ref_std):
                     flag_pins = "blank_frame"
                 else:
@@ -592,7 +618,7 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
         if P is not None:
             # settled at the calibrated place? (sliding pins re-centred from there; asked in
             # every frame: a track that drifted off the pins is caught here)
-            if sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px):
+            if sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px, shifts=seen):
                 P = P_prev = None
             elif _blank(img, ref_img, ref_std):
                 # nothing to see (a dropped, black or white frame): the pins are not followed
@@ -612,6 +638,10 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None):
                     except InputError:
                         P = cal.pins_px.copy()
                     P_prev = None
+        if seen:
+            if shifts is not None:
+                shifts.append((i, tuple(seen[-1].tolist())))
+            seen.clear()
         det = detect_frame(img, cal, app, prior, before, pins_px=P)
         if not flag_pins and not det.found and _blank(img, ref_img, ref_std):
             flag_pins = "blank_frame"

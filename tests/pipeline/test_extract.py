@@ -264,6 +264,12 @@ def test_camera_shake_is_not_a_moving_rod(moving_rod_frames, amp):
     e = tab.l1_px.to_numpy()[post] - truth.l1_px.to_numpy()[post]
     assert np.sqrt(np.nanmean(e ** 2)) < 0.3 and np.nanmax(np.abs(e)) < 1.5
     assert res.meta["w"] == pytest.approx(math.sqrt(3), rel=2e-3)
+    # said, with what it does and does not affect
+    note = [w for w in res.meta["warnings"] if w.startswith("the whole image moved")]
+    assert len(note) == 1 and "lengths are unaffected" in note[0]
+    assert "x*_m" in note[0] and "WARNING: the whole image moved" in res.message
+    # a steady camera: no such warning
+    assert not any("image moved" in w for w in extract(fr, fps=FPS).meta["warnings"])
 
 
 def test_pins_cut_by_the_image_border_are_refused(moving_rod_frames):
