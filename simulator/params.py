@@ -45,19 +45,25 @@ class Params:
         as in the paper, :math:`\hat D_m = 1/\hat\mu`; any value ``>= 0`` decouples it
         (0 switches transfer off).
     transfer : {"symmetric", "cyclic"}
-        Form of the vertex transfer. ``"cyclic"`` is the paper's Eq. 14 literally
-        (k = i + 1 with films labelled 1 = new film, 2 = lateral film on the +y side,
+        Form of the vertex transfer. ``"cyclic"`` is the paper's Eq. 14 with its cyclic
+        operator (k = i + 1 with films labelled 1 = new film, 2 = lateral film on the +y side,
         3 = lateral film on the -y side); it feeds the new film from one lateral film only and
         breaks the up/down symmetry. ``"symmetric"`` (default) is
         :math:`dN_i/dt = (\hat D_m/2)\sum_{k\ne i}(\gamma_i-\gamma_k)`, exactly the symmetric part
-        of the cyclic operator, and keeps the mirror symmetry of the device.
+        of the cyclic operator, and keeps the mirror symmetry of the device. Both are driven by
+        the tensions extrapolated to the vertex from each film's two nearest segments, where
+        Eq. 14 takes the vertex segment's own tension: the same continuum limit (an
+        independent code with the segment's own tension converges onto ours, session 11).
     vertex_drag : {"normal", "sum", "half"}
         Drag on a three-fold vertex. ``"sum"`` is the paper's Eq. 10 (net tension divided by the
         sum of the three adjacent segment lengths); ``"half"`` divides by half that sum (the
-        interior-point analogue). Both are first order in the segment length. ``"normal"``
-        (default) applies the plate drag to the normal motion (and the surface drag to the
-        tangential motion) of the three adjacent half-segments, the consistent discretisation of
-        the continuum model, which converges at second order.
+        interior-point analogue). ``"normal"`` (default) applies the plate drag to the normal
+        motion of the three adjacent half-segments (no tangential drag), as at an interior
+        point. All three converge to the same limit. Measured orders in the segment length:
+        ``"normal"`` 1.7 for vf (t80) and about 1 for vfst (t50, where the surfactant terms are
+        first order); ``"sum"`` and ``"half"`` about 1 with larger error constants (at the
+        default h = 0.02, vfst t50 is up to 2.6 % off with ``"normal"``, 14-18 % with the
+        paper-literal ``"sum"`` and ``"cyclic"``; docs/simulator.md).
     seg_length : float
         Target segment length h (in d1). Segments are split above ``l_max`` and merged below
         ``l_min`` (see the integrator docs for the exact bounds).
