@@ -792,6 +792,20 @@ def pins_settled(frame: np.ndarray, pins_px, radius_px: float, *, which=(2, 3),
     return True
 
 
+def _pin_offsets(frame, pins_px, radius_px: float, which) -> list | None:
+    """Each pin in ``which`` re-centred by one round of :func:`refine_pin` from ``pins_px``:
+    its offsets ((2,) px each), or None where one is not found (no disc, or a radius outside
+    1/3..3 x ``radius_px``, as in :func:`pins_settled`)."""
+    P = np.array(pins_px, float).reshape(4, 2)
+    d = []
+    for k in which:
+        c, r, done = _refine_pin(frame, P[k], radius_px, 1)
+        if done < 1 or not radius_px / 3.0 <= r <= 3.0 * radius_px:
+            return None
+        d.append(c - P[k])
+    return d
+
+
 def image_shift(frame: np.ndarray, pins_px, radius_px: float, *,
                 tol_px: float = 0.3) -> np.ndarray | None:
     """How far the whole image moved (camera shake, a knocked tripod): the common displacement
@@ -799,14 +813,8 @@ def image_shift(frame: np.ndarray, pins_px, radius_px: float, *,
     of :func:`refine_pin`; None where either is not found as in :func:`pins_settled`, where
     the two moved differently (by more than ``tol_px``: not a shift of the image) or where
     they did not move (less than ``tol_px``)."""
-    P = np.array(pins_px, float).reshape(4, 2)
-    d = []
-    for k in (0, 1):
-        c, r, done = _refine_pin(frame, P[k], radius_px, 1)
-        if done < 1 or not radius_px / 3.0 <= r <= 3.0 * radius_px:
-            return None
-        d.append(c - P[k])
-    if math.hypot(*(d[0] - d[1]).tolist()) > tol_px:
+    d = _pin_offsets(frame, pins_px, radius_px, (0, 1))
+    if d is None or math.hypot(*(d[0] - d[1]).tolist()) > tol_px:
         return None
     shift = 0.5 * (d[0] + d[1])
     return shift if math.hypot(*shift.tolist()) >= tol_px else None
@@ -823,18 +831,14 @@ def sliding_pins_settled(frame: np.ndarray, pins_px, radius_px: float, *,
     Shake of 0.5-2 px (the session-6 audit) had otherwise read as a moving rod on most frames.
     ``shifts``: the image's displacement ((2,) px) is appended to it where it decided.
     """
-    P = np.array(pins_px, float).reshape(4, 2)
-    d = []
-    for k in (2, 3):
-        c, r, done = _refine_pin(frame, P[k], radius_px, 1)
-        if done < 1 or not radius_px / 3.0 <= r <= 3.0 * radius_px:
-            return False
-        d.append(c - P[k])
+    d = _pin_offsets(frame, pins_px, radius_px, (2, 3))
+    if d is None:
+        return False
     if max(math.hypot(*d[0].tolist()), math.hypot(*d[1].tolist())) < tol_px:
         return True
     if math.hypot(*(d[0] - d[1]).tolist()) > tol_px:
         return False  # the two moved differently: not a shift of the image
-    shift = image_shift(frame, P, radius_px, tol_px=tol_px)
+    shift = image_shift(frame, pins_px, radius_px, tol_px=tol_px)
     if shift is None or not all(math.hypot(*(dk - shift).tolist()) < tol_px for dk in d):
         return False
     if shifts is not None:
