@@ -7,7 +7,8 @@ around it. Each ok row with at least :data:`JUMP_NEED` ok rows on either side wi
 :data:`JUMP_HALF` rows is compared with the least-squares quadratic in time through those
 neighbours (not through itself): it jumps when it lies off that curve by more than
 :data:`JUMP_MIN_PX` and by more than :data:`JUMP_SIGMAS` times the neighbours' own scatter about
-the curve combined with the row's ``l1_err_px``. The scatter term keeps the check quiet where
+the curve (at least the median of that scatter over the table) combined with the row's
+``l1_err_px``. The scatter term keeps the check quiet where
 the curve is steep right after the T1 (exact rows of a 200 px relaxation with tau = 2 frames
 lie up to 1.2 px off the quadratic through their neighbours; in the audit's fast case, rows
 within 0.5 px of the truth up to 2.5 px) and where the footage is noisy.
@@ -19,7 +20,11 @@ re-run (H37; 29779 ok rows in all): at 1.5 px x 4 sigma it flags the damaged fra
 off) and one row beside a dust speck (2.41 px off), and no row within 1.5 px of the truth. A
 1 px floor (the first choice) also flagged 3 rows 0.64-0.82 px off on low-contrast and JPEG
 quality-15 footage (8 more in 12 other noise seeds, residuals up to 1.22 px): their noise is
-twice their ``l1_err_px``, and 6 neighbours give a poor scatter. It cannot see the first rows
+twice their ``l1_err_px``, and 6 neighbours give a poor scatter. On 24 more tables of
+session 10's colour re-encodings (205 tables in all) the 1.5 px floor still flagged 2 rows
+0.48 and 1.42 px off on films seen in the blue channel only (noise ~0.5 px, ten times their
+``l1_err_px``): the table's median scatter is now the floor of each row's, and then only the two
+bad rows are flagged. It cannot see the first rows
 after the T1 (no neighbours on the left) nor runs of neighbouring bad rows (a speck that
 several frames in a row pass over: their bias is smooth).
 """
@@ -42,7 +47,7 @@ JUMP_SIGMAS = 4.0
 
 def jump_rows(x: np.ndarray, l1: np.ndarray, err: np.ndarray, ok: np.ndarray, *,
               half: int = JUMP_HALF, need: int = JUMP_NEED, min_px: float = JUMP_MIN_PX,
-              sigmas: float = JUMP_SIGMAS) -> np.ndarray:
+              sigmas: float = JUMP_SIGMAS, robust: bool = True) -> np.ndarray:
     """Which rows jump away from their neighbours.
 
     Parameters
@@ -55,6 +60,10 @@ def jump_rows(x: np.ndarray, l1: np.ndarray, err: np.ndarray, ok: np.ndarray, *,
         Its 1-sigma error (px; NaN counts as 0).
     ok : (n,) bool array
         Rows that may serve as neighbours and be tested.
+
+    robust : bool
+        Floor each row's neighbour scatter at the median over the tested rows (default; False:
+        the neighbours' own scatter alone, as scored first).
 
     Returns
     -------
@@ -87,6 +96,10 @@ def jump_rows(x: np.ndarray, l1: np.ndarray, err: np.ndarray, ok: np.ndarray, *,
     c = np.linalg.solve(M, T[..., None])[..., 0]
     res = np.where(w, y - (c[:, :1] + c[:, 1:2] * dx + c[:, 2:3] * dx ** 2), 0.0)
     scatter = np.sqrt(np.sum(res ** 2, axis=1) / np.maximum(w.sum(1) - 3, 1))
+    if robust:
+        # (a few degrees of freedom: a row's own neighbours can look far quieter than the
+        # footage is; the table's typical scatter is the floor)
+        scatter = np.maximum(scatter, np.median(scatter))
     e = np.nan_to_num(err[test], nan=0.0)
     off = np.abs(l1[test] - c[:, 0])
     out[test] = off > np.maximum(min_px, sigmas * np.hypot(scatter, e))

@@ -52,6 +52,21 @@ def test_noisy_rows_are_judged_against_their_own_scatter():
     assert not jump_rows(x, y, err, np.ones(len(l1), bool))[200]
 
 
+def test_the_tables_typical_scatter_floors_a_rows_own():
+    """Noise 10x the rows' l1_err_px (as on heavily compressed colour footage): a row whose 6
+    neighbours happen to lie close to their curve is judged against the table's typical scatter,
+    not theirs alone."""
+    x, l1 = _relaxation(400, 60.0)
+    err = np.full(len(l1), 0.05)
+    ok = np.ones(len(l1), bool)
+    robust = plain = 0
+    for seed in range(6):
+        y = l1 + np.random.default_rng(seed).normal(0, 0.5, len(l1))
+        robust += int(jump_rows(x, y, err, ok).sum())
+        plain += int(jump_rows(x, y, err, ok, robust=False).sum())
+    assert plain >= 3 * max(robust, 1)
+
+
 def test_rows_without_two_ok_neighbours_on_each_side_are_not_tested():
     x, l1 = _relaxation(40, 30.0)
     err = np.full(len(l1), 0.05)
