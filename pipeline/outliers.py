@@ -8,10 +8,10 @@ around it. Each ok row with at least :data:`JUMP_NEED` ok rows on either side wi
 neighbours (not through itself): it jumps when it lies off that curve by more than
 :data:`JUMP_MIN_PX` and by more than :data:`JUMP_SIGMAS` times the neighbours' own scatter about
 the curve (at least the median of that scatter over the table) combined with the row's
-``l1_err_px``. The scatter term keeps the check quiet where
-the curve is steep right after the T1 (exact rows of a 200 px relaxation with tau = 2 frames
-lie up to 1.2 px off the quadratic through their neighbours; in the audit's fast case, rows
-within 0.5 px of the truth up to 2.5 px) and where the footage is noisy.
+``l1_err_px``. The scatter term keeps the check quiet where the curve is steep right after the
+T1 (exact rows of a 200 px relaxation with tau = 2 frames lie up to 1.2 px off the quadratic
+through their neighbours; in the audit's fast case, rows within 0.5 px of the truth up to
+2.5 px) and where the footage is noisy.
 
 Scored before adoption on 15584 ok rows of SYNTHETIC footage with exact truth (85 tables: the
 71 independent-renderer audit cases of sessions 8-9, the 10 rendered benchmark videos, the two
@@ -23,10 +23,10 @@ quality-15 footage (8 more in 12 other noise seeds, residuals up to 1.22 px): th
 twice their ``l1_err_px``, and 6 neighbours give a poor scatter. On 24 more tables of
 session 10's colour re-encodings (205 tables in all) the 1.5 px floor still flagged 2 rows
 0.48 and 1.42 px off on films seen in the blue channel only (noise ~0.5 px, ten times their
-``l1_err_px``): the table's median scatter is now the floor of each row's, and then only the two
-bad rows are flagged. It cannot see the first rows
-after the T1 (no neighbours on the left) nor runs of neighbouring bad rows (a speck that
-several frames in a row pass over: their bias is smooth).
+``l1_err_px``): the table's median scatter is now the floor of each row's, and then only the
+two bad rows are flagged. It cannot see the first rows after the T1 (no neighbours on the
+left) nor runs of neighbouring bad rows (a speck that several frames in a row pass over: their
+bias is smooth).
 """
 
 from __future__ import annotations
@@ -60,7 +60,6 @@ def jump_rows(x: np.ndarray, l1: np.ndarray, err: np.ndarray, ok: np.ndarray, *,
         Its 1-sigma error (px; NaN counts as 0).
     ok : (n,) bool array
         Rows that may serve as neighbours and be tested.
-
     robust : bool
         Floor each row's neighbour scatter at the median over the tested rows (default; False:
         the neighbours' own scatter alone, as scored first).

@@ -88,7 +88,7 @@ def pick_frames(result, n: int = 6) -> list[int]:
     picks = []
     if pre.size:
         picks.append(int(pre[-1]))
-    lost = [int(r) for r in post if not tab["ok"].iloc[r]] if n >= 4 else []
+    lost = post[~tab["ok"].to_numpy(bool)[post]].tolist() if n >= 4 else []
     lost = list(dict.fromkeys(lost[:1] + lost[-1:]))
     if post.size:
         k = max(n - len(picks) - len(lost), 1)
