@@ -319,14 +319,14 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
             warnings.append(frames.rate_note)
         fps_declared = fps
         stamps = dict(getattr(frames, "timestamps_ms", {}))
-        fps, note = _check_frame_times(stamps, fps, fps_given)
+        fps, note, uneven = _frame_times(stamps, fps, fps_given)
         # uneven stamps (frames dropped): the frames' own times, not one every 1/fps
         clock = (_stamp_clock(stamps, fps, getattr(frames, "container_fps", None))
-                 if note.startswith("the container's frame time stamps are uneven")
-                 and _stamps_drop_frames(stamps, fps) else None)
+                 if uneven and _stamps_drop_frames(stamps, fps) else None)
         if clock is not None:
-            note = note.split("; t_s assumes")[0] + ("; t_s is taken from the time stamps (the "
-                                                     "frames' own times)")
+            note += "; t_s is taken from the time stamps (the frames' own times)"
+        elif uneven:
+            note += uneven
         fps_source = ("given" if fps_given else "from the container's time stamps"
                       if fps != fps_declared else getattr(frames, "fps_source", "given"))
         if note:
@@ -529,8 +529,18 @@ def _fits_interval(steps: np.ndarray, dt: float, whole_ms: bool) -> np.ndarray:
 
 def _check_frame_times(stamps_ms: dict, fps: float, given: bool) -> tuple[float, str]:
     """The frame rate to use and a note ("" if none), from the container's time stamps of the
-    frames read in order (``{index: ms}``; AVI derives them from its rate, so they only ever
-    agree with it).
+    frames read in order (:func:`_frame_times`, its two parts of an uneven-stamps note
+    joined)."""
+    fps, note, uneven = _frame_times(stamps_ms, fps, given)
+    return fps, note + uneven
+
+
+def _frame_times(stamps_ms: dict, fps: float, given: bool) -> tuple[float, str, str]:
+    """``(frame rate to use, note, uneven)`` from the container's time stamps of the frames
+    read in order (``{index: ms}``; AVI derives them from its rate, so they only ever agree
+    with it). ``uneven`` is "" unless the stamps are uneven; it then holds the rest of the
+    note, what that does to ``t_s`` at one frame every 1/fps (the caller times the rows by the
+    stamps instead where they show dropped frames).
 
     Each step between consecutive frames' stamps is tested against the declared (or given)
     interval 1/fps (:func:`_fits_interval`). All steps fit: nothing to say. Otherwise:
@@ -547,35 +557,36 @@ def _check_frame_times(stamps_ms: dict, fps: float, given: bool) -> tuple[float,
       dropped frames (:func:`_stamps_drop_frames`, :func:`_stamp_clock`; the note says so).
     """
     if len(stamps_ms) < 6:
-        return fps, ""
+        return fps, "", ""
     i, t, steps = _stamp_arrays(stamps_ms)
     if not np.all(np.isfinite(t)):
-        return fps, ""
+        return fps, "", ""
     if steps.size < 5 or not float(t[-1] - t[0]) > 0:
-        return fps, ""  # (no usable stamps: constant or decreasing)
+        return fps, "", ""  # (no usable stamps: constant or decreasing)
     whole_ms = bool(np.all(np.abs(t - np.round(t)) < 1e-6))
     dt = 1000.0 / fps
     odd = ~_fits_interval(steps, dt, whole_ms)
     if not odd.any():
-        return fps, ""
+        return fps, "", ""
     b = float(np.polyfit(i, t, 1)[0])
     lag = (t - t[0]) - (i - i[0]) * dt  # the frames' own times against one every 1/fps
     # (most steps one declared interval apart: the rate is right and the others are drops)
     if b > 0 and odd.mean() > 0.5 and _fits_interval(steps, b, whole_ms).all():
         rate = 1000.0 / b
         if given:
-            return fps, ""
+            return fps, "", ""
         if float(t[-1] - t[0]) >= 100.0:
             return rate, (f"the container's frame rate ({fps:.6g} fps) disagrees with its "
                           f"frame time stamps (one every {b:.4g} ms): {rate:.6g} fps used; "
-                          f"give --fps to set it")
+                          f"give --fps to set it"), ""
         return fps, (f"the container's frame rate ({fps:.6g} fps) may disagree with its frame "
                      f"time stamps (about one every {b:.3g} ms, {rate:.4g} fps, over too short "
-                     f"a span to tell): {fps:.6g} fps used; give --fps to set it")
+                     f"a span to tell): {fps:.6g} fps used; give --fps to set it"), ""
     return fps, (f"the container's frame time stamps are uneven ({int(odd.sum())} of "
                  f"{steps.size} steps are not one frame of {dt:.4g} ms): frames were dropped "
-                 f"or the rate varies; t_s assumes one frame every {dt:.4g} ms and is off by "
-                 f"up to {float(np.max(np.abs(lag))):.3g} ms — check the recording")
+                 f"or the rate varies"), (f"; t_s assumes one frame every {dt:.4g} ms and is "
+                                          f"off by up to {float(np.max(np.abs(lag))):.3g} ms — "
+                                          f"check the recording")
 
 
 def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None):
