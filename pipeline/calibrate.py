@@ -813,11 +813,22 @@ def image_shift(frame: np.ndarray, pins_px, radius_px: float, *,
     of :func:`refine_pin`; None where either is not found as in :func:`pins_settled`, where
     the two moved differently (by more than ``tol_px``: not a shift of the image) or where
     they did not move (less than ``tol_px``)."""
-    d = _pin_offsets(frame, pins_px, radius_px, (0, 1))
+    return _common_shift(_pin_offsets(frame, pins_px, radius_px, (0, 1)), tol_px)
+
+
+def _common_shift(d, tol_px: float) -> np.ndarray | None:
+    """:func:`image_shift` from the fixed pins' offsets ``d`` (None: not found)."""
     if d is None or math.hypot(*(d[0] - d[1]).tolist()) > tol_px:
         return None
     shift = 0.5 * (d[0] + d[1])
     return shift if math.hypot(*shift.tolist()) >= tol_px else None
+
+
+#: sliding pins that read off their place by less than this (px), and by less than
+#: :data:`SETTLED_NOISE_FACTOR` times as far as the fixed pins do in the same frame, are at rest
+#: (the re-centring's own scatter; see :func:`sliding_pins_settled`)
+SETTLED_NOISE_MAX_PX = 1.0
+SETTLED_NOISE_FACTOR = 1.5
 
 
 def sliding_pins_settled(frame: np.ndarray, pins_px, radius_px: float, *,
@@ -825,25 +836,41 @@ def sliding_pins_settled(frame: np.ndarray, pins_px, radius_px: float, *,
     """Whether the sliding pins are at their place ``pins_px`` relative to the fixed pins.
 
     Each sliding pin is re-centred from its place as in :func:`pins_settled` (same decision
-    where the image did not move). Where both moved off it by about the same vector (within
-    ``tol_px`` of each other), the fixed pins are looked at too (:func:`image_shift`): if the
-    whole image moved by that vector (camera shake, a knocked tripod), the rod is at rest.
-    Shake of 0.5-2 px (the session-6 audit) had otherwise read as a moving rod on most frames.
-    ``shifts``: the image's displacement ((2,) px) is appended to it where it decided.
+    where the image did not move and the pins read within ``tol_px``). Otherwise the fixed
+    pins, which do not move, are re-centred too:
+
+    * where both sliding pins moved off by about the same vector (within ``tol_px`` of each
+      other) and the whole image moved by that vector (:func:`image_shift`: camera shake, a
+      knocked tripod), the rod is at rest. Shake of 0.5-2 px (the session-6 audit) had
+      otherwise read as a moving rod on most frames. ``shifts``: the image's displacement
+      ((2,) px) is appended to it where it decided;
+    * where the sliding pins read less than :data:`SETTLED_NOISE_MAX_PX` off, and less than
+      :data:`SETTLED_NOISE_FACTOR` times as far as the farther fixed pin does, the offset is
+      the re-centring's scatter in this frame, not a motion: films 15 px thick over the
+      pins' edges put every pin, fixed ones included, up to 0.3-0.4 px off in some frames
+      (the session-6 audit's thick-film case lost 3 accurate rows to ``pins_moved``). Where
+      the fixed pins read within ``tol_px / SETTLED_NOISE_FACTOR`` (0.2 px), the limit stays
+      ``tol_px``.
     """
     d = _pin_offsets(frame, pins_px, radius_px, (2, 3))
     if d is None:
         return False
-    if max(math.hypot(*d[0].tolist()), math.hypot(*d[1].tolist())) < tol_px:
+    far = max(math.hypot(*d[0].tolist()), math.hypot(*d[1].tolist()))
+    if far < tol_px:
         return True
-    if math.hypot(*(d[0] - d[1]).tolist()) > tol_px:
-        return False  # the two moved differently: not a shift of the image
-    shift = image_shift(frame, pins_px, radius_px, tol_px=tol_px)
-    if shift is None or not all(math.hypot(*(dk - shift).tolist()) < tol_px for dk in d):
+    if far >= SETTLED_NOISE_MAX_PX and math.hypot(*(d[0] - d[1]).tolist()) > tol_px:
+        return False  # moved, and the two differently: not a shift of the image
+    fixed = _pin_offsets(frame, pins_px, radius_px, (0, 1))
+    shift = _common_shift(fixed, tol_px)
+    if (shift is not None and math.hypot(*(d[0] - d[1]).tolist()) <= tol_px
+            and all(math.hypot(*(dk - shift).tolist()) < tol_px for dk in d)):
+        if shifts is not None:
+            shifts.append(shift)
+        return True
+    if fixed is None or far >= SETTLED_NOISE_MAX_PX:
         return False
-    if shifts is not None:
-        shifts.append(shift)
-    return True
+    noise = max(math.hypot(*fixed[0].tolist()), math.hypot(*fixed[1].tolist()))
+    return far < SETTLED_NOISE_FACTOR * noise
 
 
 def track_pins(frame: np.ndarray, pins_px, radius_px: float, *, n_iter: int = 2,

@@ -296,3 +296,24 @@ def test_image_shift_and_sliding_pins_settled_relative_to_the_fixed_pins(look):
     assert not cal.sliding_pins_settled(img, rod, r)
     # the image moved, and the rod within it as well: not settled
     assert not cal.sliding_pins_settled(shifted, rod, r)
+
+
+@pytest.mark.parametrize("look", ["backlit", "reflected"])
+def test_sliding_pins_settled_allows_the_frame_s_own_re_centring_scatter(look):
+    """Where every pin, fixed ones included, reads a few tenths of a pixel off its place in
+    one frame (films 15 px thick over the pins' edges: 3 accurate rows were flagged
+    pins_moved), the sliding pins are at rest; sliding pins off by as much while the fixed
+    pins read right, or by much more than the fixed pins, moved."""
+    img, meta = _frame(look, width_px=480)
+    P, r = cal.detect_pins(img)
+    dirs = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])  # no common shift
+    noisy = P + 0.35 * dirs
+    assert not cal.pins_settled(img, noisy, r, which=(2, 3))
+    assert cal.image_shift(img, noisy, r) is None
+    assert cal.sliding_pins_settled(img, noisy, r)
+    rod = P.copy()
+    rod[2:] += 0.35 * dirs[2:]
+    assert not cal.sliding_pins_settled(img, rod, r)
+    far = noisy.copy()
+    far[2:] = P[2:] + 0.8 * dirs[2:]
+    assert not cal.sliding_pins_settled(img, far, r)
