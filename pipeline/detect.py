@@ -338,32 +338,40 @@ def _profile_stats(ridge, pts, dirs, half):
     return offs, _bilinear(ridge, X, Y)
 
 
-def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
-    """Estimate film polarity, width, noise and threshold from one frame.
+#: black/top-hat sizes (px) that look for the films' polarity and width: the first, and a
+#: larger one only where the films traced with the one before stand less than
+#: :data:`WEAK_PROBE_SNR` above the noise (or none was traced); the larger one is taken where
+#: its films stand :data:`PROBE_GAIN` times higher (else the search stops). Films about as wide
+#: as the structuring element are not seen by it: with 25 px films in 1280 px frames (a
+#: session-6 audit case) the 15 px top-hat scored higher than the black-hat, and the bright
+#: gaps it traced stood 5.6 noise levels high (the dark films, with a 31 px black-hat: 73)
+PROBE_KERNELS = (15, 31, 63)
+WEAK_PROBE_SNR = 8.0
+PROBE_GAIN = 2.0
 
-    Polarity: the hat transform (black or top) whose response around the pins (or over the
-    frame if no pins are known) has the sharper peaks relative to its noise. Width:
-    box-equivalent (area / peak) of traced film profiles (:func:`_measure_width`). Noise:
-    1.4826 x MAD of the ridge image.
-    """
-    img = np.asarray(frame)
-    if img.dtype in (np.uint8, np.uint16):
-        lo_, hi_ = _int_percentiles(img, (0.1, 99.9))
-    else:
-        lo_, hi_ = np.percentile(img, [0.1, 99.9])
-    floor = max(0.005 * float(hi_ - lo_), 0.25)  # compressed flat backgrounds have MAD ~ 0
+
+def _probe_snr(found) -> float:
+    """Traced films' peak above the ridge image's median, in noise levels (NaN: none traced)."""
+    _, _, med, noise, width, amp, _ = found
+    return (amp - med) / noise if math.isfinite(width) else math.nan
+
+
+def _probe(img, calibration, probe: int, floor: float):
+    """Polarity, ridge image (float32), its median and noise, and the traced films' width and
+    amplitude (NaN where none was traced) with a ``probe`` px hat (see
+    :func:`estimate_appearance`)."""
     best = None
     pins = (calibration is not None and calibration.has_pins
             and math.isfinite(calibration.pin_radius_px))
     for dark in (True, False):
-        r = _hat(img, dark, 15, 0.0, native=True)
+        r = _hat(img, dark, probe, 0.0, native=True)
         med, mad = _median_mad(r)
         if not pins:  # (the percentile of a float32 image is computed in float32)
             r = r.astype(np.float32, copy=False)
         noise = max(1.4826 * mad, floor)
         # around the pins the bilinear samples of the integer image are the float32 image's
         # (both exact in float64): only the chosen polarity is converted
-        score = _polarity_score(r, calibration, med, noise)
+        score = _polarity_score(r, calibration, med, noise, probe)
         if best is None or score > best[0]:
             best = (score, dark, r, med, noise)
     _, dark, r, med, noise = best
@@ -372,12 +380,41 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     # width and amplitude from traces of the films off the pins (or the strongest ridges)
     traces: list = []
     width, amp = _measure_width(r, calibration, thr, traces)
+    return dark, r, med, noise, width, amp, traces
+
+
+def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
+    """Estimate film polarity, width, noise and threshold from one frame.
+
+    Polarity: the hat transform (black or top) whose response around the pins (or over the
+    frame if no pins are known) has the sharper peaks relative to its noise. Width:
+    box-equivalent (area / peak) of traced film profiles (:func:`_measure_width`). Noise:
+    1.4826 x MAD of the ridge image. Both with a 15 px hat, or a larger one
+    (:data:`PROBE_KERNELS`) where the films traced with it stand out weakly or not at all.
+    """
+    img = np.asarray(frame)
+    if img.dtype in (np.uint8, np.uint16):
+        lo_, hi_ = _int_percentiles(img, (0.1, 99.9))
+    else:
+        lo_, hi_ = np.percentile(img, [0.1, 99.9])
+    floor = max(0.005 * float(hi_ - lo_), 0.25)  # compressed flat backgrounds have MAD ~ 0
+    probe = PROBE_KERNELS[0]
+    found = _probe(img, calibration, probe, floor)
+    for bigger in PROBE_KERNELS[1:]:
+        if _probe_snr(found) >= WEAK_PROBE_SNR or bigger > min(img.shape[:2]) // 4:
+            break
+        trial = _probe(img, calibration, bigger, floor)
+        before = _probe_snr(found)
+        if not _probe_snr(trial) > PROBE_GAIN * (before if before > 0.0 else 0.0):  # (NaN: 0)
+            break  # (no better: a larger one will not be either)
+        probe, found = bigger, trial
+    dark, r, med, noise, width, amp, traces = found
     if not math.isfinite(width):
         width, amp = 2.0, float(np.percentile(r, 99.9))
     # smooth first only if the films are not well above the noise
     pre_sigma = 1.0 if (amp - med) < 8.0 * noise else 0.0
     if pre_sigma:
-        r = _hat(img, dark, 15, pre_sigma)
+        r = _hat(img, dark, probe, pre_sigma)
         med, mad = _median_mad(r)
         noise = max(1.4826 * mad, floor)
         traces = []
@@ -503,12 +540,12 @@ def _pin_circle(cal, k, r, n=360):
     return th, c[0] + r * cs, c[1] + r * sn
 
 
-def _polarity_score(r, cal, med, noise):
+def _polarity_score(r, cal, med, noise, probe: int = 15):
     if cal is not None and cal.has_pins and math.isfinite(cal.pin_radius_px):
         s = 0.0
         for k in range(4):
             # beyond the wedges between film and pin (which the wrong hat fills)
-            rad = cal.pin_radius_px + 1.5 * 15 + 2.0
+            rad = cal.pin_radius_px + 1.5 * probe + 2.0
             _, X, Y = _pin_circle(cal, k, rad)
             v = _bilinear(r, X, Y)
             s += (float(v.max()) - med) / noise

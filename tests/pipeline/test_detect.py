@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -456,3 +457,32 @@ def test_throughput_shortcuts_are_bit_identical():
     np.testing.assert_array_equal(d.centreline, cl)
     dc = np.diff(cl, axis=0)
     assert d.l1_arc_px == float(np.hypot(dc[:, 0], dc[:, 1]).sum())
+
+
+def test_films_as_wide_as_the_first_probe_are_found_with_a_larger_one(monkeypatch):
+    """SYNTHETIC films 25 px wide in a 1280 px frame (a session-6 audit case): the 15 px hat
+    that looks for the polarity fills the films only in part, took the bright gaps beside them
+    for bright films and no film network was found in any frame. A larger probe is tried where
+    the traced films stand out weakly: dark films of about their width, and the frame measured."""
+    look = dataclasses.replace(sy.LOOKS["backlit"], film_width_px=25.0)
+    truth, fr = sy.render_frames(sy.demo_shapes(), [0.3], fps=100, look=look, width_px=1280)
+    c = cal.calibrate_frame(fr[0], 0.04)
+    app = de.estimate_appearance(fr[0], c)
+    assert app.dark_films and 22.0 < app.width_px < 30.0
+    d = de.detect_frame(fr[0], c, app, None, None)
+    assert d.phase == "post"
+    assert abs(d.l1_px - truth["l1_px"].iloc[0]) < 0.5
+    # thin films keep the first probe's result (the larger one is not even tried)
+    calls = []
+    orig = de._probe
+
+    def counted(*args, **kw):
+        calls.append(args[2])
+        return orig(*args, **kw)
+
+    truth2, fr2 = sy.render_frames(sy.demo_shapes(), [0.3], fps=100, look="backlit",
+                                   width_px=640)
+    c2 = cal.calibrate_frame(fr2[0], 0.04)
+    monkeypatch.setattr(de, "_probe", counted)
+    de.estimate_appearance(fr2[0], c2)
+    assert calls == [15]
