@@ -409,10 +409,11 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
             break  # (no better: a larger one will not be either)
         probe, found = bigger, trial
     dark, r, med, noise, width, amp, traces = found
-    if not math.isfinite(width):
+    traced = math.isfinite(width)
+    if not traced:
         width, amp = 2.0, float(np.percentile(r, 99.9))
-    # smooth first only if the films are not well above the noise
-    pre_sigma = 1.0 if (amp - med) < 8.0 * noise else 0.0
+    # smooth first if the films are not well above the noise, or were not traced at all
+    pre_sigma = 1.0 if (amp - med) < 8.0 * noise or not traced else 0.0
     if pre_sigma:
         r = _hat(img, dark, probe, pre_sigma)
         med, mad = _median_mad(r)

@@ -486,3 +486,19 @@ def test_films_as_wide_as_the_first_probe_are_found_with_a_larger_one(monkeypatc
     monkeypatch.setattr(de, "_probe", counted)
     de.estimate_appearance(fr2[0], c2)
     assert calls == [15]
+
+
+def test_faint_noisy_films_no_probe_traced_are_looked_for_smoothed():
+    """SYNTHETIC films at 6 % contrast under 2 % noise (a session-6 audit case): no film was
+    traced on the raw ridge image, the fallback amplitude (the frame's 99.9th percentile: the
+    pins' edges) looked high above the noise, so the frame was not smoothed first and the
+    threshold stood above the films: "no film network found" in any frame. Films not traced at
+    all are now looked for on the smoothed ridge image, where they are."""
+    look = dataclasses.replace(sy.LOOKS["backlit"], film_level=0.06, noise=0.02)
+    truth, fr = sy.render_frames(sy.demo_shapes(), [0.3], fps=100, look=look, seed=7)
+    c = cal.calibrate_frame(fr[0], 0.04)
+    app = de.estimate_appearance(fr[0], c)
+    assert app.pre_sigma == 1.0 and 2.0 < app.width_px < 3.5 and app.dark_films
+    d = de.detect_frame(fr[0], c, app, None, None)
+    assert d.phase == "post"
+    assert abs(d.l1_px - truth["l1_px"].iloc[0]) < 1.0
