@@ -378,8 +378,18 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     t1_time_s = (t1.time_frames / fps if clock is None
                  else float(clock(t1.time_frames) - clock(0.0)))
     # --- table
+    repeated = [int(i) for i in getattr(frames, "repeated", ())]
     table = _build_table(idxs, rows_det, pins_flags, cal, fps, t1,
-                         None if count_off else stopped_at, clock)
+                         None if count_off else stopped_at, clock, repeated)
+    flagged = table.loc[table["flags"].str.contains("repeated_frame"), "frame"].tolist()
+    if flagged:
+        shown = ", ".join(map(str, flagged[:6])) + (", ..." if len(flagged) > 6 else "")
+        warnings.append(
+            f"{len(flagged)} frame(s) repeat the frame before them pixel for pixel while the "
+            f"films move (frames {shown}): the recording repeated frames (a stutter, or a "
+            f"frame-rate conversion); their rows are flagged 'repeated_frame', and if the "
+            f"repeats were inserted, t_s after each is late by one frame interval (t_s counts "
+            f"one frame per 1/fps) — check how the video was recorded or converted")
     n_ok = int(table["ok"].sum())
     msg = (f"{len(table)} frames read at {fps:.6g} fps ({fps_source}), {n_ok} with l1; T1 at "
            f"frame {t1.frame} ({t1.method}, t = {t1_time_s:.6g} s from frame 0)")
@@ -788,12 +798,42 @@ def _prefetch(frame: np.ndarray, budget_bytes: int = 64 << 20) -> int:
     return int(min(256, max(8, budget_bytes // max(frame.nbytes, 1))))
 
 
-def _build_table(idxs, dets, pins_flags, cal, fps, t1, stopped_at=None, clock=None):
+#: a repeated frame counts as a repeat of the recording (not a scene at rest) where the film
+#: length measured on the frames either side of it differs by more than this (px)
+REPEAT_MOVING_PX = 0.2
+
+
+def _repeats_while_moving(idxs, repeated, length) -> list[int]:
+    """Rows (positions in ``idxs``) of the frames in ``repeated`` (equal pixel for pixel to
+    the frame before them) around which the films move: the lengths ``length`` (px; l1, or
+    the old film's before the T1) of the rows before and after differ by more than
+    :data:`REPEAT_MOVING_PX` (at the end, the two rows before). A camera's noise makes two
+    real frames differ; identical frames of a scene at rest (noise-free SYNTHETIC footage)
+    are left alone: their time is as good as the frame's."""
+    if not len(repeated):
+        return []
+    rows = {int(i): r for r, i in enumerate(idxs)}
+    L = np.asarray(length, dtype=float)
+    out = []
+    for i in repeated:
+        r = rows.get(int(i))
+        if r is None or r == 0:
+            continue
+        a, b = (r - 1, r + 1) if r + 1 < len(L) else (r - 2, r - 1)
+        if a >= 0 and abs(L[b] - L[a]) > REPEAT_MOVING_PX:  # (NaN: not known to move)
+            out.append(r)
+    return out
+
+
+def _build_table(idxs, dets, pins_flags, cal, fps, t1, stopped_at=None, clock=None,
+                 repeated=()):
     """The l1 table (:data:`pipeline.l1table.L1_COLUMNS`). Besides the detections' flags:
     ``topology`` (a post-T1 frame that looks pre-T1), ``before_stop`` (the last frame read
     before a video stopped part-way, which the decoder may have filled only in part: 2.3 px
-    off in the input audit) and ``jump`` (an ok row off the curve through its neighbours:
-    :mod:`pipeline.outliers`), each making the row not ok."""
+    off in the input audit), ``repeated_frame`` (a frame in ``repeated``, equal pixel for pixel
+    to the one before it, where the films move: :func:`_repeats_while_moving`) and ``jump``
+    (an ok row off the curve through its neighbours: :mod:`pipeline.outliers`), each making the
+    row not ok."""
     import pandas as pd
 
     from .detect import BAD_FLAGS
@@ -846,6 +886,10 @@ def _build_table(idxs, dets, pins_flags, cal, fps, t1, stopped_at=None, clock=No
         if ph == "none" and not fl:
             fl.append("no_films")
         flags.append(";".join(dict.fromkeys(fl)))
+    for r in _repeats_while_moving(idxs, repeated, np.where(np.isnan(cols["l1_px"]),
+                                                          cols["l_old_px"], cols["l1_px"])):
+        ok[r] = False
+        flags[r] = ";".join(filter(None, (flags[r], "repeated_frame")))
     frame = np.asarray(idxs, dtype=int)
     t_s = (frame / fps - t1.time_frames / fps if clock is None
            else clock(frame.astype(float)) - clock(t1.time_frames))

@@ -264,6 +264,18 @@ def _luma_capture(path: Path, grey0: np.ndarray):
     return cap, m, ahead, how
 
 
+def _same_frame(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two frames are equal pixel for pixel (three rows first, compared as bytes:
+    ~1 us for 640x480; frames with a camera's noise differ there)."""
+    if a.shape != b.shape:
+        return False
+    h = a.shape[0]
+    rows = (h // 4, h // 2, (3 * h) // 4)
+    if any(a[r].tobytes() != b[r].tobytes() for r in rows):
+        return False
+    return bool(np.array_equal(a, b))
+
+
 def _check_index(key) -> None:
     if isinstance(key, (bool, np.bool_)) or not isinstance(key, (int, np.integer)):
         raise TypeError(f"frame index must be an integer or a slice, not "
@@ -299,6 +311,10 @@ class FrameSequence(Sequence):
     grey_source: str = "frames as given"
     #: frames skipped by ``iter_frames(..., unreadable="keep")``: index -> why
     unreadable: Mapping[int, str] = MappingProxyType({})
+    #: set by :meth:`iter_frames`: the indices whose frame equals the one read before it pixel
+    #: for pixel (a recorder's stutter or a frame-rate conversion repeats frames; a camera's
+    #: noise makes two real frames differ)
+    repeated: tuple = ()
     #: whether each frame is a file of its own (a bad one does not spoil the next)
     _separate_files: bool = False
     #: what a stop part-way may mean, for the message
@@ -360,6 +376,7 @@ class FrameSequence(Sequence):
         stop = len(self) if stop is None else min(int(stop), len(self))
         self.stopped_at, self.stop_reason = None, ""
         self.unreadable = {}
+        self.repeated = []
         keep = unreadable == "keep" and self._separate_files
         # (no stop given: a source may read on past a frame count found too low; a subclass
         # written without ``to_end`` is called as before)
@@ -418,17 +435,21 @@ class FrameSequence(Sequence):
             th.join(timeout=5)
 
     def _guarded(self, src, stop, keep: bool = False):
-        expect = None
+        expect = prev = None
         for i, img in src:
             if img is None and keep:
                 expect = i + 1
+                prev = None
                 yield i, None
                 continue
             if img is None:
                 self.stopped_at = i
                 self.stop_reason = f"frame {i} could not be read{self._stop_hint}"
                 return
+            if prev is not None and _same_frame(img, prev):
+                self.repeated.append(i)
             expect = i + 1
+            prev = img
             yield i, img
         if expect is not None and expect < stop and self.stopped_at is None:
             self.stopped_at = expect

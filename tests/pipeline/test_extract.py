@@ -828,3 +828,24 @@ def test_dropped_frames_at_1000_fps_are_seen_and_timed_by_their_stamps():
     # a playback-rate container (30 fps stamps for a 1000 fps recording given by --fps)
     slow = {k: v * 1000.0 / 30.0 for k, v in stamps.items()}
     assert _stamp_clock(slow, 1000.0, 30.0)(50.0) == pytest.approx(clock(50.0))
+
+
+def test_a_frame_repeated_while_the_films_move_is_flagged_and_warned(moving_rod_frames):
+    """A SYNTHETIC record with two post-T1 frames written twice (a recorder's stutter): the
+    repeats' rows are flagged ``repeated_frame`` (not ok: they show an earlier instant), the
+    message warns that t_s after them may be late, and every other row reads as without the
+    repeats (session-6 audit: 6 repeats went unnoticed, t_s up to 4.4 frames late)."""
+    truth, fr = moving_rod_frames
+    ref = extract(fr, fps=FPS).table
+    dup = np.insert(fr, [15, 26], fr[[14, 25]], axis=0)  # frames 15 and 27 repeat 14 and 26
+    res = extract(dup, fps=FPS)
+    tab = res.table
+    rep = tab["flags"].str.contains("repeated_frame")
+    assert tab.loc[rep, "frame"].tolist() == [15, 27]
+    assert not tab.loc[rep, "ok"].any()
+    assert any("repeat the frame before them" in w for w in res.meta["warnings"])
+    keep = tab.loc[~rep].reset_index(drop=True)
+    np.testing.assert_array_equal(keep["ok"].to_numpy(), ref["ok"].to_numpy())
+    # (the frame after a repeat is predicted from a film at rest: its fit windows differ)
+    np.testing.assert_allclose(keep["l1_px"].to_numpy(), ref["l1_px"].to_numpy(), atol=0.02)
+    assert extract(fr, fps=FPS).meta["warnings"] == []

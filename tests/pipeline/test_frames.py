@@ -667,3 +667,31 @@ def test_folder_checks_cover_small_folders_mixed_formats_and_index_lists(tmp_pat
         with pytest.raises(TypeError, match="frame index must be an integer"):
             fr[bad]
     assert len(fr[[1, 2]]) == 2
+
+
+@pytest.mark.parametrize("codec", ["MJPG", "mp4v"])
+@pytest.mark.parametrize("prefetch", [0, 8])
+def test_iter_frames_lists_frames_repeated_pixel_for_pixel(tmp_path, codec, prefetch):
+    """A frame written twice (a recorder's stutter, a frame-rate conversion) decodes to the
+    same pixels: ``repeated`` lists it, and only it; in memory, a frame that differs from the
+    one before in a single pixel (off the rows looked at first) is not a repeat."""
+    frames = []
+    for i in range(12):
+        img = np.full((48, 64), 20, np.uint8)
+        img[:, i * 4:i * 4 + 3] = 200
+        frames.append(img)
+    frames.insert(5, frames[4].copy())  # frame 5 repeats frame 4
+    p = tmp_path / ("v.avi" if codec == "MJPG" else "v.mp4")
+    vw = cv2.VideoWriter(str(p), cv2.VideoWriter_fourcc(*codec), 50.0, (64, 48), True)
+    for img in frames:
+        vw.write(cv2.cvtColor(img, cv2.COLOR_GRAY2BGR))
+    vw.release()
+    with open_frames(p) as v:
+        list(v.iter_frames(prefetch=prefetch))
+        assert list(v.repeated) == [5]
+    near = frames[8].copy()
+    near[9, 9] += 40
+    frames.insert(9, near)  # frame 9: frame 8 with one pixel changed
+    a = ArrayFrames(np.stack(frames), fps=50.0)
+    list(a.iter_frames(prefetch=prefetch))
+    assert list(a.repeated) == [5]
