@@ -844,6 +844,7 @@ def test_a_frame_repeated_while_the_films_move_is_flagged_and_warned(moving_rod_
     assert tab.loc[rep, "frame"].tolist() == [15, 27]
     assert not tab.loc[rep, "ok"].any()
     assert any("repeat the frame before them" in w for w in res.meta["warnings"])
+    assert res.meta["repeated_frames"] == [15, 27]
     keep = tab.loc[~rep].reset_index(drop=True)
     np.testing.assert_array_equal(keep["ok"].to_numpy(), ref["ok"].to_numpy())
     # (the frame after a repeat is predicted from a film at rest: its fit windows differ)
