@@ -858,11 +858,12 @@ def sliding_pins_settled(frame: np.ndarray, pins_px, radius_px: float, *,
     far = max(math.hypot(*d[0].tolist()), math.hypot(*d[1].tolist()))
     if far < tol_px:
         return True
-    if far >= SETTLED_NOISE_MAX_PX and math.hypot(*(d[0] - d[1]).tolist()) > tol_px:
+    together = math.hypot(*(d[0] - d[1]).tolist()) <= tol_px  # (moved by about one vector)
+    if far >= SETTLED_NOISE_MAX_PX and not together:
         return False  # moved, and the two differently: not a shift of the image
     fixed = _pin_offsets(frame, pins_px, radius_px, (0, 1))
     shift = _common_shift(fixed, tol_px)
-    if (shift is not None and math.hypot(*(d[0] - d[1]).tolist()) <= tol_px
+    if (shift is not None and together
             and all(math.hypot(*(dk - shift).tolist()) < tol_px for dk in d)):
         if shifts is not None:
             shifts.append(shift)

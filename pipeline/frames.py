@@ -314,7 +314,7 @@ class FrameSequence(Sequence):
     #: set by :meth:`iter_frames`: the indices whose frame equals the one read before it pixel
     #: for pixel (a recorder's stutter or a frame-rate conversion repeats frames; a camera's
     #: noise makes two real frames differ)
-    repeated: tuple = ()
+    repeated: Sequence[int] = ()
     #: whether each frame is a file of its own (a bad one does not spoil the next)
     _separate_files: bool = False
     #: what a stop part-way may mean, for the message
