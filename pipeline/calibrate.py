@@ -844,7 +844,8 @@ def sliding_pins_settled(frame: np.ndarray, pins_px, radius_px: float, *,
       knocked tripod), the rod is at rest. Shake of 0.5-2 px (the session-6 audit) had
       otherwise read as a moving rod on most frames. ``shifts``: the image's displacement
       ((2,) px) is appended to it where it decided;
-    * where the sliding pins read less than :data:`SETTLED_NOISE_MAX_PX` off, and less than
+    * where the image did not move (the fixed pins' mean offset below ``tol_px``) and the
+      sliding pins read less than :data:`SETTLED_NOISE_MAX_PX` off, and less than
       :data:`SETTLED_NOISE_FACTOR` times as far as the farther fixed pin does, the offset is
       the re-centring's scatter in this frame, not a motion: films 15 px thick over the
       pins' edges put every pin, fixed ones included, up to 0.3-0.4 px off in some frames
@@ -868,7 +869,10 @@ def sliding_pins_settled(frame: np.ndarray, pins_px, radius_px: float, *,
         if shifts is not None:
             shifts.append(shift)
         return True
-    if fixed is None or far >= SETTLED_NOISE_MAX_PX:
+    if (fixed is None or far >= SETTLED_NOISE_MAX_PX
+            or math.hypot(*(0.5 * (fixed[0] + fixed[1])).tolist()) >= tol_px):
+        # (fixed pins off by a common vector: the image moved, which is not a re-centring's
+        # scatter; a rod moved against the shake would pass for it: H38)
         return False
     noise = max(math.hypot(*fixed[0].tolist()), math.hypot(*fixed[1].tolist()))
     return far < SETTLED_NOISE_FACTOR * noise

@@ -348,6 +348,16 @@ def _profile_stats(ridge, pts, dirs, half):
 PROBE_KERNELS = (15, 31, 63)
 WEAK_PROBE_SNR = 8.0
 PROBE_GAIN = 2.0
+#: a larger probe is also tried where the films measure wider than this fraction of the probe,
+#: and taken where it measures them :data:`PROBE_WIDER` times wider, of the same polarity and
+#: standing out as well: 20 px films measured 13 px with the 15 px probe (19.6 with 31 px), and
+#: H38 found their rows up to 5-13 px off
+PROBE_FILL = 0.6
+PROBE_WIDER = 1.3
+#: a larger probe's films measured wider than this (px) are not taken: 40 px films under 3 %
+#: noise (H38) then gave ok rows up to 13 px off with l1_err_px ~0.2-0.7, where the first probe
+#: found nothing and the video was refused; 25 px films, noisy or not, are measured right
+MAX_PROBED_WIDTH_PX = 30.0
 
 
 def _probe_snr(found) -> float:
@@ -401,12 +411,22 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     probe = PROBE_KERNELS[0]
     found = _probe(img, calibration, probe, floor)
     for bigger in PROBE_KERNELS[1:]:
-        if _probe_snr(found) >= WEAK_PROBE_SNR or bigger > min(img.shape[:2]) // 4:
+        weak = not _probe_snr(found) >= WEAK_PROBE_SNR
+        # (films as wide as a good part of the probe: it may fill them only in part)
+        full = found[4] > PROBE_FILL * probe
+        if not (weak or full) or bigger > min(img.shape[:2]) // 4:
             break
         trial = _probe(img, calibration, bigger, floor)
         before = _probe_snr(found)
-        if not _probe_snr(trial) > PROBE_GAIN * (before if before > 0.0 else 0.0):  # (NaN: 0)
+        if weak:
+            better = _probe_snr(trial) > PROBE_GAIN * (before if before > 0.0 else 0.0)
+        else:  # (NaN: 0 above; here the first probe's films were traced and strong)
+            better = (trial[0] == found[0] and trial[4] > PROBE_WIDER * found[4]
+                      and _probe_snr(trial) >= before)
+        if not better:
             break  # (no better: a larger one will not be either)
+        if not trial[4] <= MAX_PROBED_WIDTH_PX:
+            break  # (wider films: refused as before, see MAX_PROBED_WIDTH_PX)
         probe, found = bigger, trial
     dark, r, med, noise, width, amp, traces = found
     traced = math.isfinite(width)

@@ -806,23 +806,26 @@ REPEAT_MOVING_PX = 0.2
 
 def _repeats_while_moving(idxs, repeated, length) -> list[int]:
     """Rows (positions in ``idxs``) of the frames in ``repeated`` (equal pixel for pixel to
-    the frame before them) around which the films move: the lengths ``length`` (px; l1, or
-    the old film's before the T1) of the rows before and after differ by more than
-    :data:`REPEAT_MOVING_PX` (at the end, the two rows before). A camera's noise makes two
-    real frames differ; identical frames of a scene at rest (noise-free SYNTHETIC footage)
-    are left alone: their time is as good as the frame's."""
-    if not len(repeated):
-        return []
+    the frame before them) around which the films move. A run of repeats (a frame and its
+    copies after it) is judged as one: the lengths ``length`` (px; l1, or the old film's
+    before the T1) of the rows before and after the run differ by more than
+    :data:`REPEAT_MOVING_PX` (at the end of the table, the two rows before it). A camera's
+    noise makes two real frames differ; identical frames of a scene at rest (noise-free
+    SYNTHETIC footage) are left alone: their time is as good as the frame's."""
     rows = {int(i): r for r, i in enumerate(idxs)}
+    rep = sorted(r for r in (rows.get(int(i)) for i in repeated) if r)
     L = np.asarray(length, dtype=float)
     out = []
-    for i in repeated:
-        r = rows.get(int(i))
-        if r is None or r == 0:
-            continue
-        a, b = (r - 1, r + 1) if r + 1 < len(L) else (r - 2, r - 1)
+    k = 0
+    while k < len(rep):
+        j = k
+        while j + 1 < len(rep) and rep[j + 1] == rep[j] + 1:
+            j += 1
+        first, last = rep[k], rep[j]
+        a, b = (first - 1, last + 1) if last + 1 < len(L) else (first - 2, first - 1)
         if a >= 0 and abs(L[b] - L[a]) > REPEAT_MOVING_PX:  # (NaN: not known to move)
-            out.append(r)
+            out.extend(range(first, last + 1))
+        k = j + 1
     return out
 
 

@@ -317,3 +317,25 @@ def test_sliding_pins_settled_allows_the_frame_s_own_re_centring_scatter(look):
     far = noisy.copy()
     far[2:] = P[2:] + 0.8 * dirs[2:]
     assert not cal.sliding_pins_settled(img, far, r)
+
+
+@pytest.mark.parametrize("rod, shake", [((-1.2, 0.0), (0.6, 0.0)), ((-1.5, 0.0), (0.9, 0.0)),
+                                        ((-1.8, 0.0), (1.5, 0.4)), ((0.0, 0.7), (0.0, -0.4))])
+def test_a_rod_moved_against_camera_shake_is_not_settled(rod, shake):
+    """H38: with the image shaken, the fixed pins read off by the shake; a rod moved 0.7-1.8 px
+    against it read less than 1.5x as far off and passed for the re-centring's scatter. The
+    scatter rule holds only where the image did not move."""
+    import cv2
+
+    img, meta = _frame("backlit", width_px=640)
+    P, r = cal.detect_pins(img)
+    xc = int(round(0.5 * (P[:2, 0].mean() + P[2:, 0].mean())))
+
+    def shifted(a, dx, dy):
+        return cv2.warpAffine(a, np.float32([[1, 0, dx], [0, 1, dy]]), a.shape[::-1],
+                              flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+    b = img.copy()
+    b[:, xc:] = shifted(img, *rod)[:, xc:]  # the sliding side moved
+    b = shifted(b, *shake)  # then the whole image
+    assert not cal.sliding_pins_settled(b, P, r)

@@ -459,20 +459,29 @@ def test_throughput_shortcuts_are_bit_identical():
     assert d.l1_arc_px == float(np.hypot(dc[:, 0], dc[:, 1]).sum())
 
 
-def test_films_as_wide_as_the_first_probe_are_found_with_a_larger_one(monkeypatch):
-    """SYNTHETIC films 25 px wide in a 1280 px frame (a session-6 audit case): the 15 px hat
-    that looks for the polarity fills the films only in part, took the bright gaps beside them
-    for bright films and no film network was found in any frame. A larger probe is tried where
-    the traced films stand out weakly: dark films of about their width, and the frame measured."""
-    look = dataclasses.replace(sy.LOOKS["backlit"], film_width_px=25.0)
+@pytest.mark.parametrize("fw", [20.0, 25.0])
+def test_films_as_wide_as_the_first_probe_are_found_with_a_larger_one(monkeypatch, fw):
+    """SYNTHETIC films 20 and 25 px wide in a 1280 px frame (a session-6 audit case, H38): the
+    15 px hat that looks for the polarity fills them only in part. At 25 px it took the bright
+    gaps beside them for bright films and no film network was found; at 20 px it measured them
+    13 px wide and rows came out up to 5-13 px off. A larger probe is tried where the traced
+    films stand out weakly or fill much of the probe: dark films of about their width, and the
+    frame measured."""
+    look = dataclasses.replace(sy.LOOKS["backlit"], film_width_px=fw)
     truth, fr = sy.render_frames(sy.demo_shapes(), [0.3], fps=100, look=look, width_px=1280)
     c = cal.calibrate_frame(fr[0], 0.04)
     app = de.estimate_appearance(fr[0], c)
-    assert app.dark_films and 22.0 < app.width_px < 30.0
+    assert app.dark_films and 0.85 * fw < app.width_px < 1.2 * fw
     d = de.detect_frame(fr[0], c, app, None, None)
     assert d.phase == "post"
     assert abs(d.l1_px - truth["l1_px"].iloc[0]) < 0.5
-    # thin films keep the first probe's result (the larger one is not even tried)
+
+
+def test_thin_films_keep_the_first_probe_and_very_wide_ones_are_not_probed_wider(monkeypatch):
+    """Thin films keep the first probe's result (the larger one is not even tried); films
+    measured wider than MAX_PROBED_WIDTH_PX by a larger probe are not taken (H38: 40 px films
+    under 3 % noise gave ok rows up to 13 px off; with the first probe's nothing they are
+    refused, as before)."""
     calls = []
     orig = de._probe
 
@@ -486,6 +495,12 @@ def test_films_as_wide_as_the_first_probe_are_found_with_a_larger_one(monkeypatc
     monkeypatch.setattr(de, "_probe", counted)
     de.estimate_appearance(fr2[0], c2)
     assert calls == [15]
+    look = dataclasses.replace(sy.LOOKS["backlit"], film_width_px=40.0, noise=0.03)
+    truth3, fr3 = sy.render_frames(sy.demo_shapes(), [0.3], fps=100, look=look, width_px=1280,
+                                   seed=406)
+    calls.clear()
+    app = de.estimate_appearance(fr3[0], cal.calibrate_frame(fr3[0], 0.04))
+    assert 31 in calls and app.width_px <= de.MAX_PROBED_WIDTH_PX
 
 
 def test_faint_noisy_films_no_probe_traced_are_looked_for_smoothed():

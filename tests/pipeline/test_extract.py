@@ -850,3 +850,16 @@ def test_a_frame_repeated_while_the_films_move_is_flagged_and_warned(moving_rod_
     # (the frame after a repeat is predicted from a film at rest: its fit windows differ)
     np.testing.assert_allclose(keep["l1_px"].to_numpy(), ref["l1_px"].to_numpy(), atol=0.02)
     assert extract(fr, fps=FPS).meta["warnings"] == []
+
+
+def test_a_run_of_repeated_frames_is_flagged_whole(moving_rod_frames):
+    """Two copies of a frame in a row (H38: only the last of a run was flagged, its first copy
+    stayed ok showing the earlier instant, and the real frame before the run was flagged
+    ``jump``): both copies are flagged, the real frame is not."""
+    truth, fr = moving_rod_frames
+    dup = np.insert(fr, [20, 20], fr[[19, 19]], axis=0)  # frames 20 and 21 repeat frame 19
+    tab = extract(dup, fps=FPS).table
+    rep = tab["flags"].str.contains("repeated_frame")
+    assert tab.loc[rep, "frame"].tolist() == [20, 21]
+    assert tab.loc[19, "ok"] and tab.loc[22, "ok"]
+    assert not tab["flags"].str.contains("jump").any()
