@@ -34,6 +34,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -339,19 +340,21 @@ def _profile_stats(ridge, pts, dirs, half):
 
 
 #: black/top-hat sizes (px) that look for the films' polarity and width: the first, and a
-#: larger one only where the films traced with the one before stand less than
-#: :data:`WEAK_PROBE_SNR` above the noise (or none was traced); the larger one is taken where
-#: its films stand :data:`PROBE_GAIN` times higher (else the search stops). Films about as wide
-#: as the structuring element are not seen by it: with 25 px films in 1280 px frames (a
-#: session-6 audit case) the 15 px top-hat scored higher than the black-hat, and the bright
-#: gaps it traced stood 5.6 noise levels high (the dark films, with a 31 px black-hat: 73)
+#: larger one where the films traced with the one before stand less than
+#: :data:`WEAK_PROBE_SNR` above the noise (or none was traced), or fill more than
+#: :data:`PROBE_FILL` of it. Films about as wide as the structuring element are not seen by it:
+#: with 25 px films in 1280 px frames (a session-6 audit case) the 15 px top-hat scored higher
+#: than the black-hat, and the bright gaps it traced stood 5.6 noise levels high (the dark films,
+#: with a 31 px black-hat: 73); 20 px films measured 13 px with it (19.6 with 31 px), and H38
+#: found their rows up to 5-13 px off
 PROBE_KERNELS = (15, 31, 63)
+#: films standing less high above the noise (noise levels) are weak: a larger probe is tried
+#: (and the frame is smoothed before the hat: :func:`estimate_appearance`)
 WEAK_PROBE_SNR = 8.0
+#: a larger probe is taken over weak films where its films stand this many times higher ...
 PROBE_GAIN = 2.0
-#: a larger probe is also tried where the films measure wider than this fraction of the probe,
-#: and taken where it measures them :data:`PROBE_WIDER` times wider, of the same polarity and
-#: standing out as well: 20 px films measured 13 px with the 15 px probe (19.6 with 31 px), and
-#: H38 found their rows up to 5-13 px off
+#: ... or over films filling more than this fraction of the probe where it measures them
+#: :data:`PROBE_WIDER` times wider, of the same polarity and standing out as well
 PROBE_FILL = 0.6
 PROBE_WIDER = 1.3
 #: a larger probe's films measured wider than this (px) are not taken: 40 px films under 3 %
@@ -360,13 +363,31 @@ PROBE_WIDER = 1.3
 MAX_PROBED_WIDTH_PX = 30.0
 
 
-def _probe_snr(found) -> float:
-    """Traced films' peak above the ridge image's median, in noise levels (NaN: none traced)."""
-    _, _, med, noise, width, amp, _ = found
-    return (amp - med) / noise if math.isfinite(width) else math.nan
+class _Probe(NamedTuple):
+    """What one probe found (:func:`_probe`)."""
+
+    dark: bool
+    ridge: np.ndarray  # float32
+    med: float
+    noise: float
+    width: float  # NaN where no film was traced
+    amp: float
+    traces: list
+
+    @property
+    def snr(self) -> float:
+        """Traced films' peak above the ridge image's median, in noise levels (NaN: none)."""
+        return (self.amp - self.med) / self.noise if math.isfinite(self.width) else math.nan
+
+    def better_than(self, first: _Probe, probe: int) -> bool:
+        """Whether this larger probe's result replaces ``first``'s (a ``probe`` px hat)."""
+        if not first.snr >= WEAK_PROBE_SNR:  # (weak, or nothing traced: NaN counts as 0)
+            return self.snr > PROBE_GAIN * (first.snr if first.snr > 0.0 else 0.0)
+        return (first.width > PROBE_FILL * probe and self.dark == first.dark
+                and self.width > PROBE_WIDER * first.width and self.snr >= first.snr)
 
 
-def _probe(img, calibration, probe: int, floor: float):
+def _probe(img, calibration, probe: int, floor: float) -> _Probe:
     """Polarity, ridge image (float32), its median and noise, and the traced films' width and
     amplitude (NaN where none was traced) with a ``probe`` px hat (see
     :func:`estimate_appearance`)."""
@@ -390,7 +411,7 @@ def _probe(img, calibration, probe: int, floor: float):
     # width and amplitude from traces of the films off the pins (or the strongest ridges)
     traces: list = []
     width, amp = _measure_width(r, calibration, thr, traces)
-    return dark, r, med, noise, width, amp, traces
+    return _Probe(dark, r, med, noise, width, amp, traces)
 
 
 def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
@@ -400,7 +421,8 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     frame if no pins are known) has the sharper peaks relative to its noise. Width:
     box-equivalent (area / peak) of traced film profiles (:func:`_measure_width`). Noise:
     1.4826 x MAD of the ridge image. Both with a 15 px hat, or a larger one
-    (:data:`PROBE_KERNELS`) where the films traced with it stand out weakly or not at all.
+    (:data:`PROBE_KERNELS`) where the films traced with it stand out weakly or not at all, or
+    fill much of it.
     """
     img = np.asarray(frame)
     if img.dtype in (np.uint8, np.uint16):
@@ -411,21 +433,14 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     probe = PROBE_KERNELS[0]
     found = _probe(img, calibration, probe, floor)
     for bigger in PROBE_KERNELS[1:]:
-        weak = not _probe_snr(found) >= WEAK_PROBE_SNR
+        weak = not found.snr >= WEAK_PROBE_SNR
         # (films as wide as a good part of the probe: it may fill them only in part)
-        full = found[4] > PROBE_FILL * probe
-        if not (weak or full) or bigger > min(img.shape[:2]) // 4:
+        if not (weak or found.width > PROBE_FILL * probe) or bigger > min(img.shape[:2]) // 4:
             break
         trial = _probe(img, calibration, bigger, floor)
-        before = _probe_snr(found)
-        if weak:
-            better = _probe_snr(trial) > PROBE_GAIN * (before if before > 0.0 else 0.0)
-        else:  # (NaN: 0 above; here the first probe's films were traced and strong)
-            better = (trial[0] == found[0] and trial[4] > PROBE_WIDER * found[4]
-                      and _probe_snr(trial) >= before)
-        if not better:
+        if not trial.better_than(found, probe):
             break  # (no better: a larger one will not be either)
-        if not trial[4] <= MAX_PROBED_WIDTH_PX:
+        if not trial.width <= MAX_PROBED_WIDTH_PX:
             break  # (wider films: refused as before, see MAX_PROBED_WIDTH_PX)
         probe, found = bigger, trial
     dark, r, med, noise, width, amp, traces = found
@@ -433,7 +448,7 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     if not traced:
         width, amp = 2.0, float(np.percentile(r, 99.9))
     # smooth first if the films are not well above the noise, or were not traced at all
-    pre_sigma = 1.0 if (amp - med) < 8.0 * noise or not traced else 0.0
+    pre_sigma = 1.0 if (amp - med) < WEAK_PROBE_SNR * noise or not traced else 0.0
     if pre_sigma:
         r = _hat(img, dark, probe, pre_sigma)
         med, mad = _median_mad(r)
