@@ -85,6 +85,10 @@ class Appearance:
     core_px : float
         Junction core (px) used instead of the default :attr:`a_min` when larger: films whose
         visible body is wider than the ridge measured (:func:`_visible_core`); 0 = none.
+    traced : bool
+        Films were traced in the frame the look was estimated from. False: none was, and
+        ``width_px`` and ``amplitude`` are fallbacks (2 px; the ridge image's 99.9th
+        percentile), so the contrast they imply says nothing about the films.
     """
 
     dark_films: bool
@@ -96,6 +100,7 @@ class Appearance:
     pre_sigma: float = 0.0
     base: float = 0.0
     core_px: float = 0.0
+    traced: bool = True
 
     @property
     def a_min(self) -> float:
@@ -455,7 +460,8 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
         noise = max(1.4826 * mad, floor)
         traces = []
         width, amp = _measure_width(r, calibration, med + 4.0 * noise, traces)
-        if not math.isfinite(width):
+        traced = math.isfinite(width)
+        if not traced:
             width, amp = 2.0, float(np.percentile(r, 99.9))
     width = float(np.clip(width, 0.8, 40.0))
     kernel = 2 * int(math.ceil(0.9 * width + 2.5)) + 1
@@ -466,7 +472,7 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     core = 0.0 if pre_sigma else _visible_core(img, traces, width, kernel)
     return Appearance(dark_films=dark, width_px=width, kernel=kernel, threshold=thr2,
                       noise=noise2, amplitude=amp, pre_sigma=pre_sigma, base=med2,
-                      core_px=core)
+                      core_px=core, traced=traced)
 
 
 #: a film whose visible body is wider than its measured ridge by more than this (px) gets a

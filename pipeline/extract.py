@@ -142,6 +142,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     )
     from .detect import estimate_appearance
     from .frames import ArrayFrames, FrameSequence, open_frames
+    from .outliers import frame_scatter
     from .t1 import T1NotFound, find_t1, manual_t1
 
     own = False
@@ -253,7 +254,14 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         ref_img = last_img if last_img is not None else first
         app = estimate_appearance(ref_img, cal)
         snr = (app.amplitude - app.base) / app.noise if app.noise > 0 else math.inf
-        if snr < MIN_SNR:
+        if not app.traced:
+            ref_i = last_i if last_img is not None else start
+            warnings.append(
+                f"no film could be traced in frame {ref_i}, where the film look "
+                f"is measured: the film width and contrast used are fallback guesses (the films "
+                f"too faint, blurred or hidden there), so rows may be lost or less accurate and "
+                f"the contrast cannot be judged — check the overlay")
+        elif snr < MIN_SNR:
             warnings.append(
                 f"the films stand only {snr:.1f}x above the image noise (ridge peak / noise; "
                 f"the benchmark's noisy look has 10, l1 RMS error 0.2 px; at 5-6.5 the audit "
@@ -358,21 +366,33 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         t1 = manual_t1(t1_frame)
     else:
         if not any(d.found for d in rows_det):
+            untraced = ("" if app.traced else "; not even in the frame where the film look is "
+                        "measured could a film be traced, so the look is a guess (films too "
+                        "faint or blurred there?)")
             if cal.has_pins:
                 raise InputError(
                     f"no film network found in any of the {len(idxs)} frames (pins at "
-                    f"{np.round(cal.pins_px, 1).tolist()} px, w = {cal.w:.4g})", where=src,
+                    f"{np.round(cal.pins_px, 1).tolist()} px, w = {cal.w:.4g}){untraced}",
+                    where=src,
                     fix="compare these pin positions with the image: four other round "
                     "objects may have been taken for the pins (then give --scale PX_PER_M or "
                     "--calibration FILE); or the films are too faint or blurred to be seen")
             raise InputError(f"no film network found in any of the {len(idxs)} frames (no "
-                             f"pins: films searched where they enter the image)", where=src,
+                             f"pins: films searched where they enter the image){untraced}",
+                             where=src,
                              fix="check that the films are in the frame and visible; a frame "
                              "with the pins allows a pin calibration instead of --scale")
         try:
             t1 = find_t1(np.array(idxs), phase, signed)
         except T1NotFound as exc:
-            raise InputError(f"no T1 found ({exc})", where=src,
+            found = [i for i, d in zip(idxs, rows_det, strict=True) if d.found]
+            blind = ""
+            if found and found[0] - idxs[0] >= BLIND_START_FRAMES:
+                # (the T1 may have happened in the frames where nothing was seen)
+                blind = (f"; no film network was found in frames {idxs[0]}-{found[0] - 1}, "
+                         f"before the first frame where it was (too faint, blurred or dark "
+                         f"there?): the T1 may lie in those frames")
+            raise InputError(f"no T1 found ({exc}){blind}", where=src,
                              fix="give the frame of the T1 with --t1-frame N (negative if it "
                              "happened before the first frame)") from None
     t1_time_s = (t1.time_frames / fps if clock is None
@@ -390,17 +410,35 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
             f"frame-rate conversion); their rows are flagged 'repeated_frame', and if the "
             f"repeats were inserted, t_s after each is late by one frame interval (t_s counts "
             f"one frame per 1/fps) — check how the video was recorded or converted")
+    spread = frame_scatter(table["t_s"].to_numpy() * fps, table["l1_px"].to_numpy(),
+                           table["l1_err_px"].to_numpy(), table["ok"].to_numpy())
+    if spread.erratic:
+        warnings.append(
+            f"l1 scatters from frame to frame by {spread.scatter_px:.2g} px (robust, about the "
+            f"curve through each row's neighbours), {spread.ratio:.0f}x the vertex fits' own "
+            f"error (median {spread.err_px:.2g} px; on clean footage 1-4x): the detector "
+            f"switches between images of the films from frame to frame — films seen double "
+            f"(the Plateau borders on both plates, with the camera close to the cell and off "
+            f"its axis; a reflection) or pieces of other films. The ok rows are unreliable at "
+            f"that level, and so may be the T1 instant: check the overlay; film from farther "
+            f"away, with the camera centred over the device, or with one plate in focus")
     n_ok = int(table["ok"].sum())
     msg = (f"{len(table)} frames read at {fps:.6g} fps ({fps_source}), {n_ok} with l1; T1 at "
            f"frame {t1.frame} ({t1.method}, t = {t1_time_s:.6g} s from frame 0)")
     lost = _lost_reasons(table, t1.frame)
     if lost:
         msg += f"; {lost}"
+    if t1.n_gap >= T1_GAP_WARN:
+        warnings.append(
+            f"{t1.n_gap} frames around the T1 could not be measured (between the last frame "
+            f"read before it and the first read after it): the T1 instant (frame {t1.frame}) is "
+            f"interpolated across them, so every t_s may be off by up to {t1.n_gap + 1} frame "
+            f"intervals — check the overlay; give --t1-frame if you know the frame")
     for w_ in warnings:
         msg += f"; WARNING: {w_}"
-    if t1.n_gap:
-        msg += (f"; {t1.n_gap} frame(s) just before it could not be measured: the T1 instant "
-                f"is interpolated across them (give --t1-frame if you know it)")
+    if 0 < t1.n_gap < T1_GAP_WARN:
+        msg += (f"; {t1.n_gap} frame just before it could not be measured: the T1 instant "
+                f"is interpolated across it (give --t1-frame if you know it)")
     if stopped_at is not None and count_off:
         msg += (f"; the file ends at frame {stopped_at}, not at the {n_total} frames its "
                 f"container declares (an estimate)")
@@ -427,7 +465,10 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         "unreadable_frames": {str(k): v for k, v in unreadable.items()},
         "repeated_frames": repeated,
         "ignored_files": [p.name for p in getattr(frames, "ignored", [])],
-        "n_ok": n_ok, "pins_px": cal.pins_px.tolist() if cal.has_pins else None,
+        "n_ok": n_ok,
+        "l1_frame_scatter_px": _finite_or_none(spread.scatter_px),
+        "l1_err_median_px": _finite_or_none(spread.err_px),
+        "pins_px": cal.pins_px.tolist() if cal.has_pins else None,
         "pins_m": cal.pins_m().tolist() if cal.has_pins else None,
         "pin_names": ["left-bottom", "left-top", "right-bottom", "right-top"],
         "calibration": cal.to_dict(), "appearance": asdict(app),
@@ -445,6 +486,20 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                             detections=tuple(rows_det) if keep_detections else (), t1=t1,
                             stopped_at=stopped_at, message=msg)
 
+
+def _finite_or_none(v: float) -> float | None:
+    """``v`` for the JSON sidecar (null where it could not be measured)."""
+    return float(v) if math.isfinite(v) else None
+
+
+#: a video refused for want of a T1 whose first this many frames or more show no film network
+#: says so (the T1 may lie among them: faint films growing stronger, review H40)
+BLIND_START_FRAMES = 3
+
+#: a T1 instant interpolated across at least this many unmeasured frames gets a warning (one
+#: frame leaves it within the issue's +-1 frame; a 15-frame gap after a knock put it 3.6 frames
+#: early, review H40)
+T1_GAP_WARN = 2
 
 #: an image found moved by at least this much (px; camera shake, a knock) gets a warning
 SHIFT_WARN_PX = 1.0

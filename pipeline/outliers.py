@@ -31,6 +31,9 @@ bias is smooth).
 
 from __future__ import annotations
 
+import math
+from typing import NamedTuple
+
 import numpy as np
 
 #: rows on either side looked at
@@ -43,6 +46,36 @@ JUMP_NEED = 2
 JUMP_MIN_PX = 1.5
 #: and at least this many sigmas of (neighbours' scatter, the row's l1_err_px) combined
 JUMP_SIGMAS = 4.0
+
+
+def _neighbour_curves(x, l1, ok, half: int, need: int):
+    """Each testable row's neighbours' quadratic in time (through up to ``half`` ok rows on
+    either side, not through the row itself; at least ``need`` per side). Returns the rows
+    tested (bool mask), the curve's value at each tested row and the neighbours' scatter about
+    it (px); None where no row can be tested."""
+    good = np.asarray(ok, bool) & np.isfinite(l1) & np.isfinite(x)
+    n = len(l1)
+    if n < 2 * need + 1:
+        return None
+    offs = np.array([d for d in range(-half, half + 1) if d])
+    idx = np.arange(n)[:, None] + offs[None, :]
+    inside = (idx >= 0) & (idx < n)
+    idx = np.clip(idx, 0, n - 1)
+    w = inside & good[idx]
+    test = good & (w[:, :half].sum(1) >= need) & (w[:, half:].sum(1) >= need)
+    if not test.any():
+        return None
+    w = w[test]
+    dx = np.where(w, x[idx[test]] - x[test][:, None], 0.0)
+    y = np.where(w, l1[idx[test]], 0.0)
+    W = w.astype(float)
+    S = [np.sum(W * dx ** k, axis=1) for k in range(5)]
+    T = np.stack([np.sum(W * y * dx ** k, axis=1) for k in range(3)], axis=-1)
+    M = np.stack([np.stack(S[i:i + 3], axis=-1) for i in range(3)], axis=-2)
+    c = np.linalg.solve(M, T[..., None])[..., 0]
+    res = np.where(w, y - (c[:, :1] + c[:, 1:2] * dx + c[:, 2:3] * dx ** 2), 0.0)
+    scatter = np.sqrt(np.sum(res ** 2, axis=1) / np.maximum(w.sum(1) - 3, 1))
+    return test, c[:, 0], scatter
 
 
 def jump_rows(x: np.ndarray, l1: np.ndarray, err: np.ndarray, ok: np.ndarray, *,
@@ -72,34 +105,75 @@ def jump_rows(x: np.ndarray, l1: np.ndarray, err: np.ndarray, ok: np.ndarray, *,
     x = np.asarray(x, float)
     l1 = np.asarray(l1, float)
     err = np.asarray(err, float)
-    good = np.asarray(ok, bool) & np.isfinite(l1) & np.isfinite(x)
-    n = len(l1)
-    out = np.zeros(n, bool)
-    if n < 2 * need + 1:
+    out = np.zeros(len(l1), bool)
+    hit = _neighbour_curves(x, l1, ok, half, need)
+    if hit is None:
         return out
-    offs = np.array([d for d in range(-half, half + 1) if d])
-    idx = np.arange(n)[:, None] + offs[None, :]
-    inside = (idx >= 0) & (idx < n)
-    idx = np.clip(idx, 0, n - 1)
-    w = inside & good[idx]
-    test = good & (w[:, :half].sum(1) >= need) & (w[:, half:].sum(1) >= need)
-    if not test.any():
-        return out
-    w = w[test]
-    dx = np.where(w, x[idx[test]] - x[test][:, None], 0.0)
-    y = np.where(w, l1[idx[test]], 0.0)
-    W = w.astype(float)
-    S = [np.sum(W * dx ** k, axis=1) for k in range(5)]
-    T = np.stack([np.sum(W * y * dx ** k, axis=1) for k in range(3)], axis=-1)
-    M = np.stack([np.stack(S[i:i + 3], axis=-1) for i in range(3)], axis=-2)
-    c = np.linalg.solve(M, T[..., None])[..., 0]
-    res = np.where(w, y - (c[:, :1] + c[:, 1:2] * dx + c[:, 2:3] * dx ** 2), 0.0)
-    scatter = np.sqrt(np.sum(res ** 2, axis=1) / np.maximum(w.sum(1) - 3, 1))
+    test, curve, scatter = hit
     if robust:
         # (a few degrees of freedom: a row's own neighbours can look far quieter than the
         # footage is; the table's typical scatter is the floor)
         scatter = np.maximum(scatter, np.median(scatter))
     e = np.nan_to_num(err[test], nan=0.0)
-    off = np.abs(l1[test] - c[:, 0])
+    off = np.abs(l1[test] - curve)
     out[test] = off > np.maximum(min_px, sigmas * np.hypot(scatter, e))
     return out
+
+
+#: a table's l1 is called erratic where its rows scatter about their neighbours' curve by more
+#: than this many times their median ``l1_err_px`` ...
+ERRATIC_RATIO = 8.0
+#: ... and by more than this (px)
+ERRATIC_MIN_PX = 0.5
+#: rows needed for the judgement
+ERRATIC_MIN_ROWS = 10
+
+
+class Scatter(NamedTuple):
+    """How much a table's l1 scatters from frame to frame (:func:`frame_scatter`)."""
+
+    scatter_px: float  # 1.4826 x MAD of the rows' distances from their neighbours' curve
+    err_px: float  # median l1_err_px of those rows
+    n_rows: int  # rows judged
+
+    @property
+    def ratio(self) -> float:
+        return self.scatter_px / self.err_px if self.err_px > 0 else math.inf
+
+    @property
+    def erratic(self) -> bool:
+        """Scatter far above what the vertex fits' own errors allow (see :func:`frame_scatter`)."""
+        return (self.n_rows >= ERRATIC_MIN_ROWS and self.scatter_px > ERRATIC_MIN_PX
+                and self.ratio > ERRATIC_RATIO)
+
+
+def frame_scatter(x: np.ndarray, l1: np.ndarray, err: np.ndarray, ok: np.ndarray, *,
+                  half: int = JUMP_HALF, need: int = JUMP_NEED) -> Scatter:
+    """The frame-to-frame scatter of a table's l1 against its own error estimates.
+
+    Each ok row with neighbours on both sides (as for :func:`jump_rows`) is compared with the
+    quadratic through them; the robust scatter of those distances (1.4826 x MAD, px) is set
+    against the rows' median ``l1_err_px``. The vertex fits' errors hold for one frame's
+    image, so the two agree within a few times (on 279 SYNTHETIC audit and benchmark tables:
+    ratios 0.1-3.8, median 1.4; the noise of compressed footage is correlated across a row's
+    fit window, which the fits cannot see). A detector that switches from frame to frame between
+    two images of a film (films seen double: the Plateau borders on both plates of a cell
+    filmed from close by and off its axis, review H39: ratios 20-110, 1.4-18 px) or between
+    film pieces scatters far more: :attr:`Scatter.erratic` (:data:`ERRATIC_RATIO`,
+    :data:`ERRATIC_MIN_PX`). Rows are not flagged one by one: in such tables about half the
+    wrong rows are consistent with everything measured in their own frame.
+
+    Parameters are those of :func:`jump_rows`.
+    """
+    x = np.asarray(x, float)
+    l1 = np.asarray(l1, float)
+    err = np.asarray(err, float)
+    hit = _neighbour_curves(x, l1, ok, half, need)
+    if hit is None:
+        return Scatter(math.nan, math.nan, 0)
+    test, curve, _ = hit
+    off = l1[test] - curve
+    e = err[test]
+    e = e[np.isfinite(e)]
+    return Scatter(float(1.4826 * np.median(np.abs(off - np.median(off)))),
+                   float(np.median(e)) if e.size else math.nan, int(test.sum()))

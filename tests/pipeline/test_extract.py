@@ -10,7 +10,8 @@ import pandas as pd
 import pytest
 
 from pipeline import synthetic as sy
-from pipeline.calibrate import calibration_from_scale
+from pipeline.calibrate import calibrate_frame, calibration_from_scale
+from pipeline.detect import estimate_appearance
 from pipeline.errors import InputError
 from pipeline.extract import extract
 from pipeline.l1table import L1_COLUMNS, read_l1_csv
@@ -863,3 +864,61 @@ def test_a_run_of_repeated_frames_is_flagged_whole(moving_rod_frames):
     assert tab.loc[rep, "frame"].tolist() == [20, 21]
     assert tab.loc[19, "ok"] and tab.loc[22, "ok"]
     assert not tab["flags"].str.contains("jump").any()
+
+
+def _pre_and_post(n_pre: int = 20, n_post: int = 60, **kw):
+    """SYNTHETIC frames: ``n_pre`` frames of the old film shrinking, then ``n_post`` after the
+    T1 (at frame ``n_pre``), 360 px wide."""
+    t = (np.arange(n_post) + 0.5) / FPS
+    return sy.render_frames(sy.demo_shapes(tau_s=0.02), t, fps=FPS, pre_t1_s=n_pre / FPS,
+                            width_px=360, seed=4, **kw)
+
+
+def test_a_t1_interpolated_across_several_unmeasured_frames_is_warned_about():
+    truth, fr = _pre_and_post()
+    t1 = int(truth.attrs["t1_frame"])
+    fr = fr.copy()
+    fr[t1 - 3:t1 + 3] = 255  # overexposed around the T1
+    res = extract(fr, fps=FPS, keep_detections=False)
+    assert res.meta["t1_gap_frames"] >= 2
+    assert any("could not be measured" in w and "every t_s may be off" in w
+               for w in res.meta["warnings"])
+    # one frame missing: a note in the message, no warning
+    truth, fr = _pre_and_post()
+    fr = fr.copy()
+    fr[t1 - 1] = 255
+    res = extract(fr, fps=FPS, keep_detections=False)
+    assert res.meta["t1_gap_frames"] <= 1
+    assert not any("could not be measured" in w for w in res.meta["warnings"])
+
+
+def test_a_refusal_for_want_of_a_t1_names_the_first_frames_without_films():
+    """SYNTHETIC: the films cannot be seen in the first frames (pre-T1 and just after the T1);
+    where they are seen, the new film is already long. The refusal says that the T1 may lie in
+    the frames where nothing was found."""
+    truth, fr = _pre_and_post()
+    t1 = int(truth.attrs["t1_frame"])
+    fr = fr.copy()
+    fr[:t1 + 6] = 255
+    with pytest.raises(InputError) as e:
+        extract(fr, fps=FPS, keep_detections=False)
+    assert "no T1 found" in str(e.value)
+    assert f"no film network was found in frames 0-{t1 + 5}" in str(e.value)
+
+
+def test_films_not_traced_in_the_reference_frame_are_warned_about():
+    """SYNTHETIC, noisy look: the films fade to a quarter of their contrast by the end, so none
+    is traced in the last frame (where the film look is measured): the look is a fallback, and
+    the warning says so instead of judging the contrast from it."""
+    look = sy.LOOKS["noisy"]
+    truth, with_films = _pre_and_post(look=look)
+    _, without = _pre_and_post(look=dataclasses.replace(look, film_level=0.0))
+    cal = calibrate_frame(with_films[-1], 0.04)
+    assert estimate_appearance(with_films[-1], cal).traced
+    fade = np.linspace(1.0, 0.25, len(with_films))[:, None, None]
+    fr = np.clip(np.round(without + fade * (with_films.astype(float) - without)), 0, 255)
+    fr = fr.astype(np.uint8)
+    assert not estimate_appearance(fr[-1], cal).traced
+    res = extract(fr, fps=FPS, keep_detections=False)
+    assert any("no film could be traced" in w for w in res.meta["warnings"])
+    assert not any("stand only" in w for w in res.meta["warnings"])

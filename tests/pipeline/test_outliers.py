@@ -7,7 +7,7 @@ import pytest
 
 from pipeline import synthetic as sy
 from pipeline.extract import extract
-from pipeline.outliers import JUMP_MIN_PX, jump_rows
+from pipeline.outliers import ERRATIC_MIN_ROWS, JUMP_MIN_PX, frame_scatter, jump_rows
 
 FPS = 500.0
 
@@ -125,3 +125,50 @@ def test_a_frame_decoded_in_part_is_flagged_in_the_table():
     others = np.delete(np.arange(len(tab)), k)
     assert tab.ok.iloc[others[6:]].all()
     assert np.nanmax(np.abs(e[others[6:]])) < 0.3
+
+
+def test_frame_scatter_matches_the_noise_and_is_not_erratic_on_clean_rows():
+    x, l1 = _relaxation(150, 30.0)
+    rng = np.random.default_rng(3)
+    y = l1 + rng.normal(0, 0.05, len(l1))
+    s = frame_scatter(x, y, np.full(len(l1), 0.05), np.ones(len(l1), bool))
+    # a row against the quadratic through its 4-6 neighbours: sigma (1 + ~0.3) for white noise
+    assert 0.05 < s.scatter_px < 0.08
+    assert s.n_rows > 140 and not s.erratic
+
+
+def test_rows_switching_between_two_images_of_the_films_are_erratic():
+    """Rows alternating at random between two copies of the film 4 px apart (films seen double),
+    each with a small l1_err_px: erratic. The same rows on one copy, or with errors as large as
+    the switches, or switching by less than ERRATIC_MIN_PX: not."""
+    x, l1 = _relaxation(150, 30.0)
+    rng = np.random.default_rng(5)
+    copy = rng.integers(0, 2, len(l1))
+    err = np.full(len(l1), 0.05)
+    ok = np.ones(len(l1), bool)
+    s = frame_scatter(x, l1 + 4.0 * copy, err, ok)
+    assert s.erratic and s.scatter_px > 2.0
+    assert not frame_scatter(x, l1 + 4.0, err, ok).erratic
+    assert not frame_scatter(x, l1 + 4.0 * copy, np.full(len(l1), 2.0), ok).erratic
+    assert not frame_scatter(x, l1 + 0.4 * copy, np.full(len(l1), 0.01), ok).erratic
+    few = np.zeros(len(l1), bool)
+    few[:ERRATIC_MIN_ROWS + 3] = True  # (rows at the ends have too few neighbours)
+    assert not frame_scatter(x, l1 + 4.0 * copy, err, few).erratic
+
+
+def test_an_extraction_whose_rows_switch_between_images_is_warned_about():
+    """SYNTHETIC: frames alternating at random between two networks whose new films differ by
+    ~4 % (as a detector switching between the two plates' images of the films would read them)."""
+    fps = 500.0
+    t = np.arange(100) / fps + 0.5 / fps
+    a, b = sy.demo_shapes(tau_s=0.06), sy.demo_shapes(tau_s=0.06, l_final=1.2)
+    pick = np.random.default_rng(2).integers(0, 2, len(t))
+    shapes = [(b if p else a)(float(ti)) for ti, p in zip(t, pick, strict=True)]
+    _, fr = sy.render_frames(shapes, t, fps=fps, width_px=480)
+    res = extract(fr, fps=fps, keep_detections=False)
+    assert res.meta["l1_frame_scatter_px"] > 1.0
+    assert any("switches between images of the films" in w for w in res.meta["warnings"])
+    _, fr = sy.render_frames([a(float(ti)) for ti in t], t, fps=fps, width_px=480)
+    res = extract(fr, fps=fps, keep_detections=False)
+    assert res.meta["l1_frame_scatter_px"] < 0.2
+    assert not any("switches between" in w for w in res.meta["warnings"])
