@@ -392,14 +392,18 @@ class _Probe(NamedTuple):
                 and self.width > PROBE_WIDER * first.width and self.snr >= first.snr)
 
 
-def _probe(img, calibration, probe: int, floor: float) -> _Probe:
-    """Polarity, ridge image (float32), its median and noise, and the traced films' width and
-    amplitude (NaN where none was traced) with a ``probe`` px hat (see
-    :func:`estimate_appearance`)."""
+#: the film polarities ``estimate_appearance(films=...)`` tries (True: dark films)
+FILM_POLARITIES = {"auto": (True, False), "dark": (True,), "bright": (False,)}
+
+
+def _probe(img, calibration, probe: int, floor: float, polarities=(True, False)) -> _Probe:
+    """Polarity (the better of ``polarities``: True = dark films), ridge image (float32), its
+    median and noise, and the traced films' width and amplitude (NaN where none was traced)
+    with a ``probe`` px hat (see :func:`estimate_appearance`)."""
     best = None
     pins = (calibration is not None and calibration.has_pins
             and math.isfinite(calibration.pin_radius_px))
-    for dark in (True, False):
+    for dark in polarities:
         r = _hat(img, dark, probe, 0.0, native=True)
         med, mad = _median_mad(r)
         if not pins:  # (the percentile of a float32 image is computed in float32)
@@ -419,11 +423,13 @@ def _probe(img, calibration, probe: int, floor: float) -> _Probe:
     return _Probe(dark, r, med, noise, width, amp, traces)
 
 
-def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
+def estimate_appearance(frame: np.ndarray, calibration=None, films: str = "auto") -> Appearance:
     """Estimate film polarity, width, noise and threshold from one frame.
 
-    Polarity: the hat transform (black or top) whose response around the pins (or over the
-    frame if no pins are known) has the sharper peaks relative to its noise. Width:
+    Polarity (``films="auto"``): the hat transform (black or top) whose response around the
+    pins (or over the frame if no pins are known) has the sharper peaks relative to its noise;
+    ``"dark"`` (films darker than the background: backlit) or ``"bright"`` (reflected light)
+    sets it instead. Width:
     box-equivalent (area / peak) of traced film profiles (:func:`_measure_width`). Noise:
     1.4826 x MAD of the ridge image. Both with a 15 px hat, or a larger one
     (:data:`PROBE_KERNELS`) where the films traced with it stand out weakly or not at all, or
@@ -435,14 +441,17 @@ def estimate_appearance(frame: np.ndarray, calibration=None) -> Appearance:
     else:
         lo_, hi_ = np.percentile(img, [0.1, 99.9])
     floor = max(0.005 * float(hi_ - lo_), 0.25)  # compressed flat backgrounds have MAD ~ 0
+    pol = FILM_POLARITIES.get(films)
+    if pol is None:
+        raise ValueError(f"films must be one of {sorted(FILM_POLARITIES)}, not {films!r}")
     probe = PROBE_KERNELS[0]
-    found = _probe(img, calibration, probe, floor)
+    found = _probe(img, calibration, probe, floor, pol)
     for bigger in PROBE_KERNELS[1:]:
         weak = not found.snr >= WEAK_PROBE_SNR
         # (films as wide as a good part of the probe: it may fill them only in part)
         if not (weak or found.width > PROBE_FILL * probe) or bigger > min(img.shape[:2]) // 4:
             break
-        trial = _probe(img, calibration, bigger, floor)
+        trial = _probe(img, calibration, bigger, floor, pol)
         if not trial.better_than(found, probe):
             break  # (no better: a larger one will not be either)
         if not trial.width <= MAX_PROBED_WIDTH_PX:

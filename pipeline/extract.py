@@ -71,7 +71,7 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
             t1_frame: int | None = None, progress: bool = False, fixed_side: str = "left",
             device_frame: str = "auto", start: int = 0, stop: int | None = None,
             keep_detections: bool = True, opencv_threads: int | None = 1,
-            grey: str = "auto") -> ExtractionResult:
+            grey: str = "auto", films: str = "auto") -> ExtractionResult:
     r"""Extract l1(t) from a video or frame folder.
 
     Parameters
@@ -107,6 +107,10 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
         Video files: grey from the decoder's luma plane where a check on frame 0 shows it is
         the grey image ("auto"), or always OpenCV's BGR frame converted to grey ("bgr"); see
         :class:`pipeline.frames.VideoFrames`. The sidecar's ``grey_source`` says which.
+    films : {"auto", "dark", "bright"}
+        Film polarity: found from the footage ("auto"), or films darker than the background
+        ("dark", backlit) or brighter ("bright", reflected light) where "auto" misjudges it
+        (the sidecar's ``appearance.dark_films`` says what was used).
 
     Returns
     -------
@@ -120,20 +124,25 @@ def extract(frames, calibration=None, *, fps: float | None = None, d1_m: float =
 
     import cv2
 
+    from .detect import FILM_POLARITIES
+
+    if films not in FILM_POLARITIES:
+        raise ValueError(f"films must be one of {sorted(FILM_POLARITIES)}, not {films!r}")
     cv_threads0 = cv2.getNumThreads()
     if opencv_threads is not None:
         cv2.setNumThreads(int(opencv_threads))
     try:
         return _extract(frames, calibration, fps=fps, d1_m=d1_m, t1_frame=t1_frame,
                         progress=progress, fixed_side=fixed_side, device_frame=device_frame,
-                        start=start, stop=stop, keep_detections=keep_detections, grey=grey)
+                        start=start, stop=stop, keep_detections=keep_detections, grey=grey,
+                        films=films)
     finally:
         if opencv_threads is not None:
             cv2.setNumThreads(cv_threads0)
 
 
 def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, device_frame,
-             start, stop, keep_detections, grey) -> ExtractionResult:
+             start, stop, keep_detections, grey, films) -> ExtractionResult:
     from . import __version__
     from .calibrate import (
         calibrate_frame,
@@ -252,7 +261,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                 source=f"pins detected in {src}, frame {used[0]}")
         cal = calibration
         ref_img = last_img if last_img is not None else first
-        app = estimate_appearance(ref_img, cal)
+        app = estimate_appearance(ref_img, cal, films)
         snr = (app.amplitude - app.base) / app.noise if app.noise > 0 else math.inf
         if not app.traced:
             ref_i = last_i if last_img is not None else start
@@ -299,7 +308,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                     cal2.pins_px, cal.d1_m, mode=device_frame, image_shape=first.shape[:2],
                     pin_radius_px=cal2.pin_radius_px,
                     source=f"pins detected in {src}, frame {rest}")
-                app = estimate_appearance(img, cal)
+                app = estimate_appearance(img, cal, films)
                 moving = pins0 is not None and bool(
                     np.max(np.linalg.norm(cal.pins_px - pins0, axis=1)) > 0.5)
                 gen = frames.iter_frames(start, read_to, prefetch=_prefetch(first),
@@ -376,12 +385,16 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                     where=src,
                     fix="compare these pin positions with the image: four other round "
                     "objects may have been taken for the pins (then give --scale PX_PER_M or "
-                    "--calibration FILE); or the films are too faint or blurred to be seen")
+                    "--calibration FILE); or the films are too faint or blurred to be seen; "
+                    f"or their polarity was misjudged (taken as {_polarity(app)}: try --films "
+                    f"{'bright' if app.dark_films else 'dark'})")
             raise InputError(f"no film network found in any of the {len(idxs)} frames (no "
                              f"pins: films searched where they enter the image){untraced}",
                              where=src,
                              fix="check that the films are in the frame and visible; a frame "
-                             "with the pins allows a pin calibration instead of --scale")
+                             "with the pins allows a pin calibration instead of --scale; if "
+                             f"the films were taken as {_polarity(app)} wrongly, try --films "
+                             f"{'bright' if app.dark_films else 'dark'}")
         try:
             t1 = find_t1(np.array(idxs), phase, signed)
         except T1NotFound as exc:
@@ -391,7 +404,10 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                 # (the T1 may have happened in the frames where nothing was seen)
                 blind = (f"; no film network was found in frames {idxs[0]}-{found[0] - 1}, "
                          f"before the first frame where it was (too faint, blurred or dark "
-                         f"there?): the T1 may lie in those frames")
+                         f"there? or the films' polarity misjudged: taken as "
+                         f"{_polarity(app)}, try --films "
+                         f"{'bright' if app.dark_films else 'dark'}): the T1 may lie in those "
+                         f"frames")
             raise InputError(f"no T1 found ({exc}){blind}", where=src,
                              fix="give the frame of the T1 with --t1-frame N (negative if it "
                              "happened before the first frame)") from None
@@ -472,7 +488,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
         "pins_m": cal.pins_m().tolist() if cal.has_pins else None,
         "pin_names": ["left-bottom", "left-top", "right-bottom", "right-top"],
         "calibration": cal.to_dict(), "appearance": asdict(app),
-        "options": {"fixed_side": fixed_side, "device_frame": device_frame,
+        "options": {"fixed_side": fixed_side, "device_frame": device_frame, "films": films,
                     "t1_frame_manual": t1_frame, "start": start, "stop": stop},
         "synthetic": synthetic, "foamt1_version": __version__, "warnings": warnings,
         "message": msg,
@@ -487,10 +503,20 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                             stopped_at=stopped_at, message=msg)
 
 
+def _polarity(app) -> str:
+    """How the films were taken to look (for messages)."""
+    return "dark on a bright background" if app.dark_films else "bright on a dark background"
+
+
 def _finite_or_none(v: float) -> float | None:
     """``v`` for the JSON sidecar (null where it could not be measured)."""
     return float(v) if math.isfinite(v) else None
 
+
+#: while the sliding pins are tracked, a displacement of the whole image (the fixed pins moved
+#: together) of at least this much (px) moves all four pins: a knock during the push left the
+#: fixed pins behind, and 15 frames around the T1 without films (review H40)
+FOLLOW_SHIFT_PX = 1.0
 
 #: a video refused for want of a T1 whose first this many frames or more show no film network
 #: says so (the T1 may lie among them: faint films growing stronger, review H40)
@@ -662,13 +688,14 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None)
     "blank_frame": see :func:`_blank`, against ``ref_img``) and the pins used per frame (None
     where the calibration's). ``shifts`` (a list) receives ``(index, (dx, dy))`` for the frames
     where the whole image was found moved (:func:`pipeline.calibrate.sliding_pins_settled`)."""
-    from .calibrate import calibrate_frame, sliding_pins_settled, track_pins
+    from .calibrate import calibrate_frame, image_shift, sliding_pins_settled, track_pins
     from .detect import Detection, detect_frame
 
     rows_det, idxs, pins_flags, pins_seen = [], [], [], []
     prior = before = None
     P = pins0
     P_prev = None
+    offset = None  # the image's displacement found by the last settled test (None: in place)
     checked = -RECHECK_FRAMES if cal is not None and cal.has_pins else None
     ref_std: list = []  # (measured on first use: the pins are rarely not where expected)
     seen: list = []  # (the image's displacement, where a settled test found one)
@@ -687,16 +714,18 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None)
             # settled pins looked at again now and then: a rod moved after it settled (the next
             # run started, a knock) is tracked and flagged from here
             checked = n
-            if not sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px, shifts=seen):
-                if _blank(img, ref_img, ref_std):
-                    flag_pins = "blank_frame"
-                else:
-                    P = cal.pins_px.copy()
+            if sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px, shifts=seen):
+                offset = seen[-1] if seen else None
+            elif _blank(img, ref_img, ref_std):
+                flag_pins = "blank_frame"
+            else:
+                P = cal.pins_px.copy()
         if P is not None:
             # settled at the calibrated place? (sliding pins re-centred from there; asked in
             # every frame: a track that drifted off the pins is caught here)
             if sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px, shifts=seen):
                 P = P_prev = None
+                offset = seen[-1] if seen else None
             elif _blank(img, ref_img, ref_std):
                 # nothing to see (a dropped, black or white frame): the pins are not followed
                 # through it, and the frame says why it has no films
@@ -706,6 +735,14 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None)
                 # only the sliding pair moves; the fixed pins stay where they were found
                 P_prev, P = P, track_pins(img, guess, cal.pin_radius_px, n_iter=1,
                                           which=(2, 3))
+                if np.max(np.linalg.norm(P[2:] - guess[2:], axis=1)) >= FOLLOW_SHIFT_PX:
+                    # the sliding pins jumped off their course: if the fixed pins moved with
+                    # them, the whole image did (a knock, shake), and all four follow it
+                    knock = image_shift(img, P, cal.pin_radius_px)
+                    if knock is not None and math.hypot(*knock.tolist()) >= FOLLOW_SHIFT_PX:
+                        seen.append(knock)
+                        P[:2] += knock
+                        P_prev = P_prev + knock  # (the rod's own velocity carries on)
                 flag_pins = "pins_moved"
                 if np.max(np.linalg.norm(P - guess, axis=1)) > cal.pin_radius_px:
                     # lost (fast rod, small pins): find them again
@@ -715,11 +752,21 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None)
                     except InputError:
                         P = cal.pins_px.copy()
                     P_prev = None
+        det = detect_frame(img, cal, app, prior, before, pins_px=_pins_used(P, cal, offset))
+        if (not det.found and P is None and checked is not None and checked != n
+                and not flag_pins):
+            # films lost with the pins at rest: the image may have moved (a knock) farther
+            # than the search around the pins reaches; looked at now, not at the next check
+            # (which stays where it was)
+            if sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px, shifts=seen):
+                was, offset = offset, seen[-1] if seen else None
+                if offset is not None and (was is None or not np.array_equal(was, offset)):
+                    det = detect_frame(img, cal, app, prior, before,
+                                       pins_px=_pins_used(P, cal, offset))
         if seen:
             if shifts is not None:
                 shifts.append((i, tuple(seen[-1].tolist())))
             seen.clear()
-        det = detect_frame(img, cal, app, prior, before, pins_px=P)
         if not flag_pins and not det.found and _blank(img, ref_img, ref_std):
             flag_pins = "blank_frame"
         rows_det.append(det)
@@ -731,6 +778,15 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None)
         else:
             before = prior = None
     return rows_det, idxs, pins_flags, pins_seen
+
+
+def _pins_used(P, cal, offset):
+    """The pins a frame is detected with: the tracked ones (``P``, sliding pins moving), or the
+    calibration's moved by the image's displacement ``offset`` (a knock, shake) where one was
+    found, else None (the calibration's)."""
+    if P is not None:
+        return P
+    return None if offset is None else cal.pins_px + offset
 
 
 def _rest_place(dets, idxs, pins_flags, pins_seen, cal, *, tol_px: float = 0.5,

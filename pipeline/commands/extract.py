@@ -47,6 +47,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--grey", default="auto", choices=["auto", "bgr"],
                         help="videos: grey from the decoder's luma plane when it checks out on "
                         "frame 0 (auto, default; faster) or always from OpenCV's BGR frame")
+    parser.add_argument("--films", default="auto", choices=["auto", "dark", "bright"],
+                        help="film polarity: found from the footage (auto, default), or dark "
+                        "films on a bright background (backlit) / bright on dark (reflected "
+                        "light) where auto misjudges it")
     parser.add_argument("--overlay", default=None, metavar="PNG",
                         help="PNG strip of annotated frames (one input; several: per input "
                         "in the output folder)")
@@ -63,7 +67,7 @@ def _one(inp: Path, csv: Path, args, calibration, overlay: Path | None,
 
     res = extract(inp, calibration, fps=args.fps, d1_m=args.d1, t1_frame=args.t1_frame,
                   progress=not args.no_progress, fixed_side=args.fixed_side,
-                  device_frame=args.device_frame, grey=args.grey)
+                  device_frame=args.device_frame, grey=args.grey, films=args.films)
     res.write(csv)
     if overlay is not None:
         overlay_strip(inp, res, overlay, fps=args.fps)

@@ -922,3 +922,72 @@ def test_films_not_traced_in_the_reference_frame_are_warned_about():
     res = extract(fr, fps=FPS, keep_detections=False)
     assert any("no film could be traced" in w for w in res.meta["warnings"])
     assert not any("stand only" in w for w in res.meta["warnings"])
+
+
+@pytest.fixture(scope="module")
+def rod_frames_640():
+    """10 pre-T1 frames with the sliding pins pushed, then 40 post-T1 frames, 640 px wide (pins
+    of 12.5 px radius), SYNTHETIC."""
+    t = (np.arange(40) + 0.37) / FPS
+    return sy.render_frames(sy.demo_shapes(tau_s=0.02, bow=0.08), t, fps=FPS,
+                            pre_t1_s=10 / FPS, width_px=640, seed=3)
+
+
+def _knocked(fr, at: int, dx: float = -8.0, dy: float = 6.0):
+    """Frames from ``at`` on moved by (dx, dy) px (a knocked camera: 10 px), SYNTHETIC."""
+    import cv2
+
+    out = fr.copy()
+    M = np.float32([[1, 0, dx], [0, 1, dy]])
+    for i in range(at, len(fr)):
+        out[i] = cv2.warpAffine(fr[i], M, fr.shape[2:0:-1], flags=cv2.INTER_CUBIC,
+                                borderMode=cv2.BORDER_REFLECT)
+    return out
+
+
+def test_a_knock_after_the_pins_settled_moves_the_pins_the_films_are_searched_from(
+        rod_frames_640):
+    """The camera knocked 10 px in the post-T1 frames (less than a pin radius, more than the
+    search around a pin reaches), the pins at rest: the films are searched for around the pins
+    moved with the image (review H40: 10 of 120 rows were left, the search circles around the
+    pins' old places finding nothing)."""
+    truth, fr = rod_frames_640
+    at = int(truth.attrs["t1_frame"]) + 12
+    res = extract(_knocked(fr, at), fps=FPS, keep_detections=False)
+    post = (truth.phase == "post_t1").to_numpy()
+    ok = res.table["ok"].to_numpy()[post]
+    assert ok.mean() >= 0.95
+    e = (res.table.l1_px.to_numpy() - truth.l1_px.to_numpy())[post][ok]
+    assert np.sqrt(np.mean(e ** 2)) < 0.3 and np.max(np.abs(e)) < 1.5
+    assert any(w.startswith("the whole image moved") for w in res.meta["warnings"])
+
+
+def test_a_knock_while_the_rod_is_pushed_moves_the_fixed_pins_too(rod_frames_640):
+    """The camera knocked 10 px while the sliding pins are tracked (pre-T1): the fixed pins
+    move with the image (they were kept where frame 0 had them: no films found until the rod
+    settled, and the T1 instant interpolated 3.6 frames early, review H40)."""
+    truth, fr = rod_frames_640
+    t1 = int(truth.attrs["t1_frame"])
+    res = extract(_knocked(fr, 4), fps=FPS, keep_detections=False)
+    assert res.t1.frame == t1 and res.meta["t1_gap_frames"] == 0
+    assert not res.table.iloc[4:t1]["flags"].str.contains("no_films").any()
+    assert any(w.startswith("the whole image moved") for w in res.meta["warnings"])
+
+
+def test_the_film_polarity_can_be_given(video):
+    """--films dark / bright sets the polarity instead of judging it from the footage (review
+    H39: two images of each film a few px apart, and the bright gap between them scored as
+    high as the films; the video was refused). Dark on this backlit video is what auto finds:
+    the same table; bright is taken as asked."""
+    path, _ = video
+    auto = extract(path, keep_detections=False)
+    dark = extract(path, keep_detections=False, films="dark")
+    assert auto.appearance.dark_films and dark.appearance == auto.appearance
+    assert dark.table.equals(auto.table) and dark.meta["options"]["films"] == "dark"
+    try:
+        bright = extract(path, keep_detections=False, films="bright")
+        assert not bright.appearance.dark_films
+    except InputError as e:
+        assert "taken as bright on a dark background" in str(e)
+    with pytest.raises(ValueError, match="films must be one of"):
+        extract(path, films="grey")
