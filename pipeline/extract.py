@@ -444,6 +444,12 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
     lost = _lost_reasons(table, t1.frame)
     if lost:
         msg += f"; {lost}"
+    n_post = int((table["frame"] >= t1.frame).sum())
+    if n_post >= FEW_OK_MIN_ROWS and n_ok < FEW_OK_FRACTION * n_post:
+        warnings.append(
+            f"only {n_ok} of the {n_post} frames from the T1 on have l1: whatever lost the "
+            f"others (see the reasons in the message) may have spoilt the rows kept too — "
+            f"check the overlay before fitting")
     if t1.n_gap >= T1_GAP_WARN:
         warnings.append(
             f"{t1.n_gap} frames around the T1 could not be measured (between the last frame "
@@ -521,6 +527,12 @@ FOLLOW_SHIFT_PX = 1.0
 #: a video refused for want of a T1 whose first this many frames or more show no film network
 #: says so (the T1 may lie among them: faint films growing stronger, review H40)
 BLIND_START_FRAMES = 3
+
+#: a table with l1 in fewer than this fraction of its frames from the T1 on (and at least
+#: FEW_OK_MIN_ROWS such frames) gets a warning: in review H39's close-camera parallax cases the 9
+#: of 120 rows left were all 13 % off (pins found 6-9 px off their centres)
+FEW_OK_FRACTION = 0.5
+FEW_OK_MIN_ROWS = 10
 
 #: a T1 instant interpolated across at least this many unmeasured frames gets a warning (one
 #: frame leaves it within the issue's +-1 frame; a 15-frame gap after a knock put it 3.6 frames

@@ -991,3 +991,17 @@ def test_the_film_polarity_can_be_given(video):
         assert "taken as bright on a dark background" in str(e)
     with pytest.raises(ValueError, match="films must be one of"):
         extract(path, films="grey")
+
+
+def test_a_table_that_lost_most_of_its_rows_is_warned_about():
+    """SYNTHETIC: most frames after the T1 overexposed: the few rows left get a warning (in
+    review H39's close-camera parallax videos the 9 rows of 120 left were all 13 % off)."""
+    truth, fr = _pre_and_post()
+    t1 = int(truth.attrs["t1_frame"])
+    fr = fr.copy()
+    fr[t1 + 15:] = 255
+    res = extract(fr, fps=FPS, keep_detections=False)
+    assert any(w.startswith("only ") and "have l1" in w for w in res.meta["warnings"])
+    truth, fr = _pre_and_post()
+    assert not any(w.startswith("only ") for w in
+                   extract(fr, fps=FPS, keep_detections=False).meta["warnings"])
