@@ -386,15 +386,13 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                     fix="compare these pin positions with the image: four other round "
                     "objects may have been taken for the pins (then give --scale PX_PER_M or "
                     "--calibration FILE); or the films are too faint or blurred to be seen; "
-                    f"or their polarity was misjudged (taken as {_polarity(app)}: try --films "
-                    f"{'bright' if app.dark_films else 'dark'})")
+                    f"or their polarity was misjudged ({_polarity_hint(app)})")
             raise InputError(f"no film network found in any of the {len(idxs)} frames (no "
                              f"pins: films searched where they enter the image){untraced}",
                              where=src,
                              fix="check that the films are in the frame and visible; a frame "
-                             "with the pins allows a pin calibration instead of --scale; if "
-                             f"the films were taken as {_polarity(app)} wrongly, try --films "
-                             f"{'bright' if app.dark_films else 'dark'}")
+                             "with the pins allows a pin calibration instead of --scale; or "
+                             f"the films' polarity was misjudged ({_polarity_hint(app)})")
         try:
             t1 = find_t1(np.array(idxs), phase, signed)
         except T1NotFound as exc:
@@ -404,10 +402,8 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                 # (the T1 may have happened in the frames where nothing was seen)
                 blind = (f"; no film network was found in frames {idxs[0]}-{found[0] - 1}, "
                          f"before the first frame where it was (too faint, blurred or dark "
-                         f"there? or the films' polarity misjudged: taken as "
-                         f"{_polarity(app)}, try --films "
-                         f"{'bright' if app.dark_films else 'dark'}): the T1 may lie in those "
-                         f"frames")
+                         f"there? or the films' polarity misjudged: {_polarity_hint(app)}): "
+                         f"the T1 may lie in those frames")
             raise InputError(f"no T1 found ({exc}){blind}", where=src,
                              fix="give the frame of the T1 with --t1-frame N (negative if it "
                              "happened before the first frame)") from None
@@ -509,9 +505,11 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                             stopped_at=stopped_at, message=msg)
 
 
-def _polarity(app) -> str:
-    """How the films were taken to look (for messages)."""
-    return "dark on a bright background" if app.dark_films else "bright on a dark background"
+def _polarity_hint(app) -> str:
+    """How the films were taken to look, and the option that says otherwise (for messages)."""
+    if app.dark_films:
+        return "taken as dark on a bright background: try --films bright"
+    return "taken as bright on a dark background: try --films dark"
 
 
 def _finite_or_none(v: float) -> float | None:
@@ -772,7 +770,8 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None)
             # (which stays where it was)
             if sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px, shifts=seen):
                 was, offset = offset, seen[-1] if seen else None
-                if offset is not None and (was is None or not np.array_equal(was, offset)):
+                if (was is None) != (offset is None) or (
+                        offset is not None and not np.array_equal(was, offset)):
                     det = detect_frame(img, cal, app, prior, before,
                                        pins_px=_pins_used(P, cal, offset))
         if seen:
