@@ -446,7 +446,7 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
             f"only {n_ok} of the {n_post} frames from the T1 on have l1: whatever lost the "
             f"others (see the reasons in the message) may have spoilt the rows kept too — "
             f"check the overlay before fitting")
-    if t1.n_gap >= T1_GAP_WARN:
+    if t1.n_gap >= (T1_GAP_WARN_LINE if t1.method == "old-film line" else T1_GAP_WARN):
         warnings.append(
             f"{t1.n_gap} frames around the T1 could not be measured (between the last frame "
             f"read before it and the first read after it): the T1 instant (frame {t1.frame}) is "
@@ -454,9 +454,10 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
             f"intervals — check the overlay; give --t1-frame if you know the frame")
     for w_ in warnings:
         msg += f"; WARNING: {w_}"
-    if 0 < t1.n_gap < T1_GAP_WARN:
-        msg += (f"; {t1.n_gap} frame just before it could not be measured: the T1 instant "
-                f"is interpolated across it (give --t1-frame if you know it)")
+    if t1.n_gap and not any(w_.startswith(f"{t1.n_gap} frames around the T1")
+                            for w_ in warnings):
+        msg += (f"; {t1.n_gap} frame(s) just before it could not be measured: the T1 instant "
+                f"is found across them ({t1.method}; give --t1-frame if you know it)")
     if stopped_at is not None and count_off:
         msg += (f"; the file ends at frame {stopped_at}, not at the {n_total} frames its "
                 f"container declares (an estimate)")
@@ -534,8 +535,11 @@ FEW_OK_MIN_ROWS = 10
 
 #: a T1 instant interpolated across at least this many unmeasured frames gets a warning (one
 #: frame leaves it within the issue's +-1 frame; a 15-frame gap after a knock put it 3.6 frames
-#: early, review H40)
+#: early, review H40) ...
 T1_GAP_WARN = 2
+#: ... or, where the old film's line (its steady shrinking) is extrapolated across them, this
+#: many (gaps of 2-5 dropped frames left it within 0.33 frame in review H41's 12 cases)
+T1_GAP_WARN_LINE = 6
 
 #: an image found moved by at least this much (px; camera shake, a knock) gets a warning
 SHIFT_WARN_PX = 1.0
@@ -698,7 +702,7 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None)
     "blank_frame": see :func:`_blank`, against ``ref_img``) and the pins used per frame (None
     where the calibration's). ``shifts`` (a list) receives ``(index, (dx, dy))`` for the frames
     where the whole image was found moved (:func:`pipeline.calibrate.sliding_pins_settled`)."""
-    from .calibrate import calibrate_frame, image_shift, sliding_pins_settled, track_pins
+    from .calibrate import calibrate_frame, image_shift, track_pins
     from .detect import Detection, detect_frame
 
     rows_det, idxs, pins_flags, pins_seen = [], [], [], []
@@ -722,20 +726,22 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None)
         flag_pins = ""
         if P is None and checked is not None and n - checked >= RECHECK_FRAMES:
             # settled pins looked at again now and then: a rod moved after it settled (the next
-            # run started, a knock) is tracked and flagged from here
+            # run started, a knock) is tracked and flagged from here. (Looked for where the
+            # image was last found: re-centred from a knock's distance, a pin crossed by a film
+            # read 0.6-1.6 px off, and the rod passed for moving: review H41)
             checked = n
-            if sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px, shifts=seen):
-                offset = seen[-1] if seen else None
+            if _settled(img, cal, offset, seen):
+                offset = _moved_by(offset, seen)
             elif _blank(img, ref_img, ref_std):
                 flag_pins = "blank_frame"
             else:
-                P = cal.pins_px.copy()
+                P = _pins_at(cal, offset).copy()
         if P is not None:
             # settled at the calibrated place? (sliding pins re-centred from there; asked in
             # every frame: a track that drifted off the pins is caught here)
-            if sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px, shifts=seen):
+            if _settled(img, cal, offset, seen):
                 P = P_prev = None
-                offset = seen[-1] if seen else None
+                offset = _moved_by(offset, seen)
             elif _blank(img, ref_img, ref_std):
                 # nothing to see (a dropped, black or white frame): the pins are not followed
                 # through it, and the frame says why it has no films
@@ -750,8 +756,8 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None)
                     # them, the whole image did (a knock, shake), and all four follow it
                     knock = image_shift(img, P, cal.pin_radius_px)
                     if knock is not None and math.hypot(*knock.tolist()) >= FOLLOW_SHIFT_PX:
-                        seen.append(knock)
                         P[:2] += knock
+                        seen.append(knock)  # (the jump itself: the calibration may be after it)
                         P_prev = P_prev + knock  # (the rod's own velocity carries on)
                 flag_pins = "pins_moved"
                 if np.max(np.linalg.norm(P - guess, axis=1)) > cal.pin_radius_px:
@@ -768,8 +774,8 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None)
             # films lost with the pins at rest: the image may have moved (a knock) farther
             # than the search around the pins reaches; looked at now, not at the next check
             # (which stays where it was)
-            if sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px, shifts=seen):
-                was, offset = offset, seen[-1] if seen else None
+            if _settled(img, cal, offset, seen):
+                was, offset = offset, _moved_by(offset, seen)
                 if (was is None) != (offset is None) or (
                         offset is not None and not np.array_equal(was, offset)):
                     det = detect_frame(img, cal, app, prior, before,
@@ -798,6 +804,43 @@ def _pins_used(P, cal, offset):
     if P is not None:
         return P
     return None if offset is None else cal.pins_px + offset
+
+
+def _pins_at(cal, offset):
+    """The calibration's pins where the image was last found (moved by ``offset``, or not)."""
+    return cal.pins_px if offset is None else cal.pins_px + offset
+
+
+def _settled(img, cal, offset, seen: list) -> bool:
+    """:func:`pipeline.calibrate.sliding_pins_settled` from where the image was last found
+    (``offset``), or else from the calibrated place (the image knocked back): one round of
+    re-centring from a knock's distance away is not reliable (a pin crossed by a film read
+    0.6-1.6 px off, review H41). A shift found is appended to ``seen`` relative to the pins
+    tested from: give the result to :func:`_moved_by` with the offset they were at."""
+    from .calibrate import sliding_pins_settled
+
+    if sliding_pins_settled(img, _pins_at(cal, offset), cal.pin_radius_px, shifts=seen):
+        return True
+    if offset is None:
+        return False
+    k = len(seen)
+    if not sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px, shifts=seen):
+        return False
+    # (found from the calibrated place: as a shift from ``offset``)
+    seen.append((seen.pop() if len(seen) > k else np.zeros(2)) - offset)
+    return True
+
+
+def _moved_by(offset, seen: list):
+    """The image's displacement after a settled test from the pins at ``offset`` that found it
+    moved by ``seen[-1]`` from there (or not moved: ``seen`` empty); None where it is back in
+    place (within the tests' 0.3 px). ``seen[-1]`` becomes that whole displacement (for the
+    warning: how far the image moved)."""
+    if not seen:
+        return offset
+    total = seen[-1] if offset is None else offset + seen[-1]
+    seen[-1] = total
+    return total if math.hypot(*total.tolist()) >= 0.3 else None
 
 
 def _rest_place(dets, idxs, pins_flags, pins_seen, cal, *, tol_px: float = 0.5,

@@ -120,21 +120,22 @@ def jump_rows(x: np.ndarray, l1: np.ndarray, err: np.ndarray, ok: np.ndarray, *,
     return out
 
 
-#: a table's l1 is called erratic where its rows scatter about their neighbours' curve by more
-#: than this many times their median ``l1_err_px`` ...
-ERRATIC_RATIO = 8.0
+#: a table's l1 is called erratic where its rows scatter from frame to frame by more than this
+#: many times their median ``l1_err_px`` ...
+ERRATIC_RATIO = 12.0
 #: ... and by more than this (px)
 ERRATIC_MIN_PX = 0.5
-#: rows needed for the judgement
-ERRATIC_MIN_ROWS = 10
+#: pairs of neighbouring rows needed for the judgement (a short clip of a fast relaxation, 15
+#: post-T1 frames with tau = 2 frames, is mostly its curved start: review H41)
+ERRATIC_MIN_ROWS = 15
 
 
 class Scatter(NamedTuple):
     """How much a table's l1 scatters from frame to frame (:func:`frame_scatter`)."""
 
-    scatter_px: float  # 1.4826 x MAD of the rows' distances from their neighbours' curve
-    err_px: float  # median l1_err_px of those rows
-    n_rows: int  # rows judged
+    scatter_px: float  # robust frame-to-frame scatter of the rows (px)
+    err_px: float  # median l1_err_px of the rows judged
+    n_rows: int  # pairs of neighbouring rows judged
 
     @property
     def ratio(self) -> float:
@@ -151,17 +152,21 @@ def frame_scatter(x: np.ndarray, l1: np.ndarray, err: np.ndarray, ok: np.ndarray
                   half: int = JUMP_HALF, need: int = JUMP_NEED) -> Scatter:
     """The frame-to-frame scatter of a table's l1 against its own error estimates.
 
-    Each ok row with neighbours on both sides (as for :func:`jump_rows`) is compared with the
-    quadratic through them; the robust scatter of those distances (1.4826 x MAD, px) is set
-    against the rows' median ``l1_err_px``. The vertex fits' errors hold for one frame's
-    image, so the two agree within a few times (on 279 SYNTHETIC audit and benchmark tables:
-    ratios 0.1-3.8, median 1.4; the noise of compressed footage is correlated across a row's
-    fit window, which the fits cannot see). A detector that switches from frame to frame between
-    two images of a film (films seen double: the Plateau borders on both plates of a cell
-    filmed from close by and off its axis, review H39: ratios 20-110, 1.4-18 px) or between
-    film pieces scatters far more: :attr:`Scatter.erratic` (:data:`ERRATIC_RATIO`,
-    :data:`ERRATIC_MIN_PX`). Rows are not flagged one by one: in such tables about half the
-    wrong rows are consistent with everything measured in their own frame.
+    Each ok row with neighbours on both sides (as for :func:`jump_rows`) lies off the quadratic
+    through them by some distance; the scatter is the robust spread (1.4826 x MAD / sqrt 2) of
+    the change of that distance from a row to the next (rows next to each other only), so that
+    a curve the quadratic cannot follow (the first frames of a fast relaxation), which changes
+    smoothly from row to row, does not count. It is set against the rows' median
+    ``l1_err_px``. The vertex fits' errors hold for one frame's image, so on clean footage the
+    two agree within a few times (278 SYNTHETIC audit and benchmark tables with at least 20
+    rows: ratios 0.07-7.5, median 1.7; the noise of compressed footage is correlated across a
+    fit window, which the fits cannot see). A detector that switches from frame to frame
+    between two images of a film (films seen double: the Plateau borders on both plates of a
+    cell filmed from close by and off its axis, review H39: ratios 25-140, 1.1-24 px) or
+    between film pieces scatters far more: :attr:`Scatter.erratic` (:data:`ERRATIC_RATIO`,
+    :data:`ERRATIC_MIN_PX`, :data:`ERRATIC_MIN_ROWS`). Rows are not flagged one by one: in
+    such tables about half the wrong rows are consistent with everything measured in their
+    own frame.
 
     Parameters are those of :func:`jump_rows`.
     """
@@ -173,7 +178,11 @@ def frame_scatter(x: np.ndarray, l1: np.ndarray, err: np.ndarray, ok: np.ndarray
         return Scatter(math.nan, math.nan, 0)
     test, curve, _ = hit
     off = l1[test] - curve
+    rows = np.flatnonzero(test)
+    step = np.diff(off)[np.diff(rows) == 1]
     e = err[test]
     e = e[np.isfinite(e)]
-    return Scatter(float(1.4826 * np.median(np.abs(off - np.median(off)))),
-                   float(np.median(e)) if e.size else math.nan, int(test.sum()))
+    if not step.size:
+        return Scatter(math.nan, float(np.median(e)) if e.size else math.nan, 0)
+    return Scatter(float(1.4826 * np.median(np.abs(step)) / math.sqrt(2.0)),
+                   float(np.median(e)) if e.size else math.nan, int(step.size))

@@ -945,15 +945,18 @@ def _knocked(fr, at: int, dx: float = -8.0, dy: float = 6.0):
     return out
 
 
+@pytest.mark.parametrize("after_t1, size", [(12, 10.0), (35, 12.0), (20, 12.0)])
 def test_a_knock_after_the_pins_settled_moves_the_pins_the_films_are_searched_from(
-        rod_frames_640):
-    """The camera knocked 10 px in the post-T1 frames (less than a pin radius, more than the
+        rod_frames_640, after_t1, size):
+    """The camera knocked 10-12 px in the post-T1 frames (less than a pin radius, more than the
     search around a pin reaches), the pins at rest: the films are searched for around the pins
     moved with the image (review H40: 10 of 120 rows were left, the search circles around the
-    pins' old places finding nothing)."""
+    pins' old places finding nothing), and the pins are tested again from where the image was
+    last found, or from the calibrated place (review H41: re-centred from 12 px away, a pin
+    crossed by a film read 1 px off, and half the rows were lost to ``pins_moved``)."""
     truth, fr = rod_frames_640
-    at = int(truth.attrs["t1_frame"]) + 12
-    res = extract(_knocked(fr, at), fps=FPS, keep_detections=False)
+    at = int(truth.attrs["t1_frame"]) + after_t1
+    res = extract(_knocked(fr, at, -0.8 * size, 0.6 * size), fps=FPS, keep_detections=False)
     post = (truth.phase == "post_t1").to_numpy()
     ok = res.table["ok"].to_numpy()[post]
     assert ok.mean() >= 0.95
@@ -1005,3 +1008,18 @@ def test_a_table_that_lost_most_of_its_rows_is_warned_about():
     truth, fr = _pre_and_post()
     assert not any(w.startswith("only ") for w in
                    extract(fr, fps=FPS, keep_detections=False).meta["warnings"])
+
+
+def test_a_short_gap_before_the_t1_bridged_by_the_old_films_line_is_not_warned_about():
+    """SYNTHETIC: 3 frames just before the T1 overexposed. The old film's steady shrinking,
+    extrapolated across them, still puts the T1 within a frame (review H41: 12 such cases,
+    within 0.33 frame, all warned about by the first version): a note, not a warning."""
+    truth, fr = _pre_and_post()
+    t1 = int(truth.attrs["t1_frame"])
+    fr = fr.copy()
+    fr[t1 - 3:t1] = 255
+    res = extract(fr, fps=FPS, keep_detections=False)
+    assert res.t1.method == "old-film line" and res.meta["t1_gap_frames"] == 3
+    assert abs(res.t1.time_frames - (t1 - 0.5)) < 1.0
+    assert not any("could not be measured" in w for w in res.meta["warnings"])
+    assert "3 frame(s) just before it could not be measured" in res.message

@@ -172,3 +172,32 @@ def test_an_extraction_whose_rows_switch_between_images_is_warned_about():
     res = extract(fr, fps=fps, keep_detections=False)
     assert res.meta["l1_frame_scatter_px"] < 0.2
     assert not any("switches between" in w for w in res.meta["warnings"])
+
+
+def test_a_fast_relaxation_the_quadratic_cannot_follow_is_not_erratic():
+    """60 rows of a relaxation with tau = 2 frames rising to 450 px: the quadratic through each
+    row's neighbours misses the curved start by up to a few px, but smoothly from row to row,
+    which the scatter (of the change of that miss from a row to the next) does not count. The
+    same rows switching between two images 3 px apart are erratic."""
+    rng = np.random.default_rng(11)
+    x, l1 = _relaxation(60, 2.0, length=450.0)
+    y = l1 + rng.normal(0, 0.03, len(l1))
+    err = np.full(len(l1), 0.025)
+    s = frame_scatter(x, y, err, np.ones(len(l1), bool))
+    assert not s.erratic and s.scatter_px < 0.1
+    s = frame_scatter(x, y + 3.0 * rng.integers(0, 2, len(l1)), err, np.ones(len(l1), bool))
+    assert s.erratic
+
+
+def test_a_short_clip_of_a_fast_relaxation_is_not_called_erratic():
+    """SYNTHETIC, review H41: 15 post-T1 frames of a relaxation with tau = 2 frames at 1920 px.
+    Every row is within 0.11 px of the truth, but the quadratic through the neighbours cannot
+    follow the curved start: the first version of the check read 0.62 px of scatter, 29x the
+    rows' errors, and warned that the detector switched between images of the films."""
+    fps = 500.0
+    t = (np.arange(15) + 0.5) / fps
+    _, fr = sy.render_frames(sy.demo_shapes(tau_s=2 / fps), t, fps=fps, pre_t1_s=30 / fps,
+                             width_px=1920, seed=1)
+    res = extract(fr, fps=fps, keep_detections=False)
+    assert res.table["ok"].sum() >= 14
+    assert not any("switches between images" in w for w in res.meta["warnings"])
