@@ -426,9 +426,10 @@ def _extract(frames, calibration, *, fps, d1_m, t1_frame, progress, fixed_side, 
                            table["l1_err_px"].to_numpy(), table["ok"].to_numpy())
     if spread.erratic:
         warnings.append(
-            f"l1 scatters from frame to frame by {spread.scatter_px:.2g} px (robust, about the "
+            f"l1 scatters from frame to frame by {spread.scatter_px:.2g} px (robust, against the "
             f"curve through each row's neighbours), {spread.ratio:.0f}x the vertex fits' own "
-            f"error (median {spread.err_px:.2g} px; on clean footage 1-4x): the detector "
+            f"error (median {spread.err_px:.2g} px; on clean footage about 2x, at most 7.5x in "
+            f"the audits): the detector "
             f"switches between images of the films from frame to frame — films seen double "
             f"(the Plateau borders on both plates, with the camera close to the cell and off "
             f"its axis; a reflection) or pieces of other films. The ok rows are unreliable at "
