@@ -731,18 +731,21 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None)
             # image was last found: re-centred from a knock's distance, a pin crossed by a film
             # read 0.6-1.6 px off, and the rod passed for moving: review H41)
             checked = n
-            if _settled(img, cal, offset, seen):
-                offset = _moved_by(offset, seen)
+            at_rest, moved = _settled(img, cal, offset, seen)
+            if at_rest:
+                offset = moved
             elif _blank(img, ref_img, ref_std):
                 flag_pins = "blank_frame"
             else:
                 P = _pins_at(cal, offset).copy()
         if P is not None:
-            # settled at the calibrated place? (sliding pins re-centred from there; asked in
-            # every frame: a track that drifted off the pins is caught here)
-            if _settled(img, cal, offset, seen):
+            # settled at the calibrated place, or where the image was last found? (sliding
+            # pins re-centred from there; asked in every frame: a track that drifted off the
+            # pins is caught here)
+            at_rest, moved = _settled(img, cal, offset, seen)
+            if at_rest:
                 P = P_prev = None
-                offset = _moved_by(offset, seen)
+                offset = moved
             elif _blank(img, ref_img, ref_std):
                 # nothing to see (a dropped, black or white frame): the pins are not followed
                 # through it, and the frame says why it has no films
@@ -775,12 +778,12 @@ def _detect_all(it, cal, app, pins0, fixed_side: str, ref_img=None, shifts=None)
             # films lost with the pins at rest: the image may have moved (a knock) farther
             # than the search around the pins reaches; looked at now, not at the next check
             # (which stays where it was)
-            if _settled(img, cal, offset, seen):
-                was, offset = offset, _moved_by(offset, seen)
-                if (was is None) != (offset is None) or (
-                        offset is not None and not np.array_equal(was, offset)):
-                    det = detect_frame(img, cal, app, prior, before,
-                                       pins_px=_pins_used(P, cal, offset))
+            at_rest, moved = _settled(img, cal, offset, seen)
+            if at_rest and ((moved is None) != (offset is None) or (
+                    moved is not None and not np.array_equal(moved, offset))):
+                offset = moved
+                det = detect_frame(img, cal, app, prior, before,
+                                   pins_px=_pins_used(P, cal, offset))
         if seen:
             if shifts is not None:
                 shifts.append((i, tuple(seen[-1].tolist())))
@@ -812,36 +815,28 @@ def _pins_at(cal, offset):
     return cal.pins_px if offset is None else cal.pins_px + offset
 
 
-def _settled(img, cal, offset, seen: list) -> bool:
-    """:func:`pipeline.calibrate.sliding_pins_settled` from where the image was last found
-    (``offset``), or else from the calibrated place (the image knocked back): one round of
-    re-centring from a knock's distance away is not reliable (a pin crossed by a film read
-    0.6-1.6 px off, review H41). A shift found is appended to ``seen`` relative to the pins
-    tested from: give the result to :func:`_moved_by` with the offset they were at."""
+def _settled(img, cal, offset, seen: list) -> tuple[bool, np.ndarray | None]:
+    """Whether the sliding pins are at rest (:func:`pipeline.calibrate.sliding_pins_settled`),
+    tested from where the image was last found (``offset``, None: in place), or else from the
+    calibrated place (the image knocked back): one round of re-centring from a knock's distance
+    away is not reliable (a pin crossed by a film read 0.6-1.6 px off, review H41). Returns
+    that and the image's displacement then (None: in place, within the tests' 0.3 px); a new
+    displacement found is appended to ``seen`` (for the warning)."""
     from .calibrate import sliding_pins_settled
 
-    if sliding_pins_settled(img, _pins_at(cal, offset), cal.pin_radius_px, shifts=seen):
-        return True
-    if offset is None:
-        return False
-    k = len(seen)
-    if not sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px, shifts=seen):
-        return False
-    # (found from the calibrated place: as a shift from ``offset``)
-    seen.append((seen.pop() if len(seen) > k else np.zeros(2)) - offset)
-    return True
-
-
-def _moved_by(offset, seen: list):
-    """The image's displacement after a settled test from the pins at ``offset`` that found it
-    moved by ``seen[-1]`` from there (or not moved: ``seen`` empty); None where it is back in
-    place (within the tests' 0.3 px). ``seen[-1]`` becomes that whole displacement (for the
-    warning: how far the image moved)."""
-    if not seen:
-        return offset
-    total = seen[-1] if offset is None else offset + seen[-1]
-    seen[-1] = total
-    return total if math.hypot(*total.tolist()) >= 0.3 else None
+    found: list = []
+    if sliding_pins_settled(img, _pins_at(cal, offset), cal.pin_radius_px, shifts=found):
+        moved = offset if not found else found[-1] if offset is None else offset + found[-1]
+    elif offset is not None and sliding_pins_settled(img, cal.pins_px, cal.pin_radius_px,
+                                                     shifts=found):
+        moved = found[-1] if found else None
+    else:
+        return False, offset
+    if moved is not None and math.hypot(*moved.tolist()) < 0.3:
+        moved = None
+    if found:
+        seen.append(np.zeros(2) if moved is None else moved)
+    return True, moved
 
 
 def _rest_place(dets, idxs, pins_flags, pins_seen, cal, *, tol_px: float = 0.5,
