@@ -368,7 +368,7 @@ def _replica_job(job: dict) -> dict:
     walls["render_s"] = time.perf_counter() - t
     t = time.perf_counter()
     got = load_input(job["path"], workdir=job["stage1_dir"], fps=job["fps"], d1_m=job["d1"],
-                     t1_frame=job["t1_frame"], progress=False)
+                     t1_frame=job["t1_frame"], progress=False, films=job.get("films", "auto"))
     walls["extract_s"] = time.perf_counter() - t
     return {"table": got.table, "meta": {k: v for k, v in got.meta.items() if k != "stage1"},
             "walls": walls}
@@ -548,11 +548,14 @@ def closure_test(result, table, meta: dict, *, source, fit_options: dict, workdi
         walls["match_look_s"] = time.perf_counter() - t
 
         t = time.perf_counter()
-        manual = (meta.get("options") or {}).get("t1_frame_manual")
+        options = meta.get("options") or {}
+        manual = options.get("t1_frame_manual")
+        # (replicas extracted as the run was: the same film polarity option)
         jobs = [{"shapes": shapes, "times": times, "path": str(work / f"replica{i}{_EXT[codec]}"),
                  "codec": codec, "look": look, "seed": seed + i, "pre_t1_s": n_pre / fps,
                  "common": common, "stage1_dir": str(work / f"stage1_{i}"), "fps": fps,
-                 "d1": d1, "t1_frame": n_pre if manual is not None else None}
+                 "d1": d1, "t1_frame": n_pre if manual is not None else None,
+                 "films": options.get("films", "auto")}
                 for i in range(n_replicas)]
         outs = _run_jobs(jobs, (os.cpu_count() or 1) if n_workers is None else int(n_workers),
                         progress)

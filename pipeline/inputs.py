@@ -507,7 +507,7 @@ def load_input(path: str | os.PathLike, *, workdir: str | os.PathLike,
                fps: float | None = None, d1_m: float | None = None,
                px_per_m: float | None = None, t1_frame: int | None = None,
                progress: bool = True, time_column: str | None = None,
-               length_column: str | None = None) -> LoadedInput:
+               length_column: str | None = None, films: str = "auto") -> LoadedInput:
     """Load one input of ``foamt1 run``: a CSV, or a video / folder of frames (stage one runs).
 
     Parameters
@@ -529,6 +529,8 @@ def load_input(path: str | os.PathLike, *, workdir: str | os.PathLike,
     time_column, length_column : str, optional
         CSV input: ``"NAME"`` or ``"NAME:UNIT"`` of other time and length columns
         (:func:`read_l1_csv`).
+    films : {"auto", "dark", "bright"}
+        Video input: film polarity for stage one (see :func:`pipeline.extract.extract`).
 
     Raises
     ------
@@ -558,7 +560,7 @@ def load_input(path: str | os.PathLike, *, workdir: str | os.PathLike,
                              "not available in this installation", str(p),
                              "extract l1(t) to a CSV first, or update foamt1") from None
         res = extract(str(p), None, fps=fps, d1_m=d1_m if d1_m else 0.04, t1_frame=t1_frame,
-                      progress=progress)
+                      progress=progress, films=films)
         stem = p.stem or p.name
         csv = Path(workdir) / f"{stem}_l1.csv"
         res.write(csv)

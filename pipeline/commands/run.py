@@ -56,6 +56,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--t1-frame", dest="t1_frame", type=int, default=None,
                         help="frame of the T1 for video input (default: detected; negative if "
                         "the video starts after the T1)")
+    parser.add_argument("--films", default="auto", choices=["auto", "dark", "bright"],
+                        help="video input: film polarity (default: found from the footage; "
+                        "dark films on bright, or bright on dark, where that misjudges it)")
     parser.add_argument("--px-per-m", dest="px_per_m", type=float, default=None,
                         help="scale for an l1_px column, pixels per metre")
     parser.add_argument("--time-column", dest="time_column", default=None, metavar="NAME[:UNIT]",
@@ -135,7 +138,8 @@ def _load(path, args, workdir):
     got = load_input(path, workdir=workdir, fps=args.fps, d1_m=args.d1,
                      px_per_m=args.px_per_m, t1_frame=args.t1_frame,
                      time_column=getattr(args, "time_column", None),
-                     length_column=getattr(args, "length_column", None))
+                     length_column=getattr(args, "length_column", None),
+                     films=getattr(args, "films", "auto"))
     notes = list(got.notes)
     cols = [o for o, v in (("--time-column", getattr(args, "time_column", None)),
                            ("--length-column", getattr(args, "length_column", None))) if v]

@@ -320,3 +320,37 @@ def test_column_options_with_a_video_input_are_said_to_be_ignored(tmp_path, monk
     assert any("--time-column ignored" in n for n in notes)
     *_, notes = run_cmd._load(tmp_path / "run1.csv", args, tmp_path)
     assert not any("ignored" in n for n in notes)
+
+
+def test_the_film_polarity_option_reaches_stage_one_and_the_closure_replicas(tmp_path,
+                                                                              monkeypatch):
+    """``foamt1 run VIDEO --films dark`` hands the polarity to stage one, and the closure test
+    extracts its replicas with the run's own option (read from the stage-one sidecar)."""
+    import argparse
+
+    from pipeline import closure, inputs
+    from pipeline.commands import run as run_cmd
+
+    seen = {}
+
+    def fake_load(path, **kw):
+        seen.update(kw)
+        return inputs.LoadedInput(pd.DataFrame({"t_s": [0.0], "l1_m": [1.0]}), {}, None, (),
+                                  None)
+
+    monkeypatch.setattr(inputs, "load_input", fake_load)
+    parser = argparse.ArgumentParser()
+    run_cmd.configure(parser)
+    args = parser.parse_args(["run1.avi", "--gamma-eq", "0.038", "--films", "dark", "-o",
+                              str(tmp_path / "out")])
+    run_cmd._load(tmp_path / "run1.avi", args, tmp_path)
+    assert seen["films"] == "dark"
+    import pipeline.synthetic as sy
+
+    monkeypatch.setattr(sy, "render_experiment", lambda *a, **k: None)
+    seen.clear()
+    job = {"shapes": [], "times": [], "path": str(tmp_path / "r.avi"), "codec": "MJPG",
+           "look": None, "seed": 0, "pre_t1_s": 0.0, "common": {}, "stage1_dir": str(tmp_path),
+           "fps": 500.0, "d1": 0.04, "t1_frame": None, "films": "bright"}
+    closure._replica_job(job)
+    assert seen["films"] == "bright"
