@@ -805,9 +805,9 @@ def _pins_used(P, cal, offset):
     """The pins a frame is detected with: the tracked ones (``P``, sliding pins moving), or the
     calibration's moved by the image's displacement ``offset`` (a knock, shake) where one was
     found, else None (the calibration's)."""
-    if P is not None:
+    if P is not None or offset is None:
         return P
-    return None if offset is None else cal.pins_px + offset
+    return _pins_at(cal, offset)
 
 
 def _pins_at(cal, offset):

@@ -182,7 +182,8 @@ def frame_scatter(x: np.ndarray, l1: np.ndarray, err: np.ndarray, ok: np.ndarray
     step = np.diff(off)[np.diff(rows) == 1]
     e = err[test]
     e = e[np.isfinite(e)]
+    e_med = float(np.median(e)) if e.size else math.nan
     if not step.size:
-        return Scatter(math.nan, float(np.median(e)) if e.size else math.nan, 0)
-    return Scatter(float(1.4826 * np.median(np.abs(step)) / math.sqrt(2.0)),
-                   float(np.median(e)) if e.size else math.nan, int(step.size))
+        return Scatter(math.nan, e_med, 0)
+    return Scatter(float(1.4826 * np.median(np.abs(step)) / math.sqrt(2.0)), e_med,
+                   int(step.size))
